@@ -1,0 +1,1 @@
+"""Geometry shared by every module: SE(3), SO(3) sampling, cameras, boxes, Chamfer, planes."""
