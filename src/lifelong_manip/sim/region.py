@@ -1,0 +1,100 @@
+"""The target region: a box-shaped bin on the table.
+
+The region an object must end up in is the bin's inner volume, from the top
+of its floor up to the rim. The default inner size (0.27 x 0.12 x 0.17 m)
+makes placement constrained: the cracker box (0.16 x 0.06 x 0.21 m) fits only
+lying on its long side with its thin side across the bin, and the bleach
+bottle only lying down along the bin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from .layout import SceneLayout
+
+__all__ = ["TargetRegion", "create_bin"]
+
+
+@dataclass(frozen=True)
+class TargetRegion:
+    """The inner volume of the bin.
+
+    Attributes
+    ----------
+    T_world_region : (4, 4) float64
+        Frame at the centre of the inner volume, axes along the bin's sides.
+    inner_size : (3,) float64
+        Inner length, width and depth (m).
+    wall : float
+        Wall and floor thickness (m).
+    """
+
+    T_world_region: np.ndarray
+    inner_size: np.ndarray
+    wall: float
+
+    @classmethod
+    def from_layout(cls, layout: SceneLayout) -> TargetRegion:
+        """The bin of a layout, standing on the table (z = 0)."""
+        size = np.asarray(layout.bin_inner_size, dtype=np.float64)
+        T = np.eye(4)
+        T[:2, 3] = layout.bin_center_xy
+        T[2, 3] = layout.bin_wall + size[2] / 2
+        return cls(T, size, float(layout.bin_wall))
+
+    @property
+    def floor_z(self) -> float:
+        """Height of the inside of the bin's floor (m)."""
+        return float(self.T_world_region[2, 3] - self.inner_size[2] / 2)
+
+    def corners(self) -> np.ndarray:
+        """The eight corners of the inner volume, world frame ``(8, 3)``."""
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        local = signs * self.inner_size / 2
+        return local @ self.T_world_region[:3, :3].T + self.T_world_region[:3, 3]
+
+    def contains(self, points_world: np.ndarray, tol: float = 0.0) -> np.ndarray:
+        """Whether world points ``(n, 3)`` lie in the inner volume (grown by ``tol``), ``(n,) bool``."""
+        points = np.asarray(points_world, dtype=np.float64)
+        if points.ndim != 2 or points.shape[1] != 3:
+            raise ValueError(f"points_world must have shape (n, 3), got {points.shape}")
+        T = self.T_world_region
+        local = (points - T[:3, 3]) @ T[:3, :3]
+        return np.all(np.abs(local) <= self.inner_size / 2 + tol, axis=1)
+
+
+def create_bin(region: TargetRegion, client: int, rgba=(0.55, 0.42, 0.3, 1.0)) -> int:
+    """Create the bin (floor and four walls) as one static body; returns its id."""
+    lx, ly, lz = region.inner_size
+    w = region.wall
+    parts = [  # (half extents, centre in the region frame)
+        ((lx / 2 + w, ly / 2 + w, w / 2), (0.0, 0.0, -lz / 2 - w / 2)),
+        ((w / 2, ly / 2 + w, lz / 2), (lx / 2 + w / 2, 0.0, 0.0)),
+        ((w / 2, ly / 2 + w, lz / 2), (-lx / 2 - w / 2, 0.0, 0.0)),
+        ((lx / 2, w / 2, lz / 2), (0.0, ly / 2 + w / 2, 0.0)),
+        ((lx / 2, w / 2, lz / 2), (0.0, -ly / 2 - w / 2, 0.0)),
+    ]
+    half = [list(h) for h, _ in parts]
+    centres = [list(c) for _, c in parts]
+    col = p.createCollisionShapeArray(
+        [p.GEOM_BOX] * len(parts), halfExtents=half, collisionFramePositions=centres,
+        physicsClientId=client,
+    )
+    vis = p.createVisualShapeArray(
+        [p.GEOM_BOX] * len(parts), halfExtents=half, visualFramePositions=centres,
+        rgbaColors=[list(rgba)] * len(parts), physicsClientId=client,
+    )
+    from scipy.spatial.transform import Rotation
+
+    quat = Rotation.from_matrix(region.T_world_region[:3, :3]).as_quat()
+    body = p.createMultiBody(
+        baseMass=0.0, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
+        basePosition=region.T_world_region[:3, 3].tolist(), baseOrientation=quat.tolist(),
+        physicsClientId=client,
+    )
+    p.changeVisualShape(body, -1, specularColor=[0.05, 0.05, 0.05], physicsClientId=client)
+    return body

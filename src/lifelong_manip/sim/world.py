@@ -1,0 +1,208 @@
+"""The simulated work cell: table, dual-arm robot, camera, target bin and task objects.
+
+>>> with SimWorld() as world:                         # doctest: +SKIP
+...     body = world.setup_task(paper_protocol(seed=0)[0])
+...     frame = world.capture(np.random.default_rng(0))
+...     state = world.robot_state()
+
+What the robot may use: :meth:`SimWorld.capture` (noisy RGB-D with the camera
+model), :meth:`SimWorld.robot_state` (joint encoders) and the robot's own model
+(:class:`~lifelong_manip.sim.robot_model.RobotModel`). Everything else, such as
+object poses and meshes, goes through :attr:`SimWorld.judge`.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pybullet as p
+
+from ..geometry.camera import CameraModel
+from ..geometry.frame import RGBDFrame
+from ..geometry.se3 import look_at
+from .judge import GroundTruthJudge
+from .layout import SceneLayout
+from .noise import DepthNoiseModel
+from .objects import ObjectAsset, builtin_object, create_object_body
+from .region import TargetRegion, create_bin
+from .rendering import BulletClient, connect, render
+from .robot import DualArmRobot, RobotState, default_arm_specs
+from .sensor import RGBDSensor, default_camera
+from .tasks import Task
+
+__all__ = ["SimWorld"]
+
+logger = logging.getLogger(__name__)
+
+_TIME_STEP = 1.0 / 240.0
+
+
+def _box(client: int, half, pos, rgba, mass: float = 0.0) -> int:
+    col = p.createCollisionShape(p.GEOM_BOX, halfExtents=list(half), physicsClientId=client)
+    vis = p.createVisualShape(p.GEOM_BOX, halfExtents=list(half), rgbaColor=list(rgba),
+                              physicsClientId=client)
+    body = p.createMultiBody(mass, col, vis, basePosition=list(pos), physicsClientId=client)
+    p.changeVisualShape(body, -1, specularColor=[0.05, 0.05, 0.05], physicsClientId=client)
+    return body
+
+
+class SimWorld:
+    """A headless PyBullet world of the paper's setup.
+
+    Parameters
+    ----------
+    layout : SceneLayout, optional
+        Positions of the table, robot, camera, pick area and bin.
+    renderer : {"auto", "egl", "tiny"}
+        ``"auto"`` uses the EGL plugin when it loads, else TinyRenderer.
+    noise : DepthNoiseModel, optional
+        Camera noise (default: the L515-like model).
+    with_robot : bool
+        Load the two arms (tests of objects alone can skip them).
+    """
+
+    def __init__(
+        self,
+        layout: SceneLayout | None = None,
+        renderer: str = "auto",
+        noise: DepthNoiseModel | None = None,
+        with_robot: bool = True,
+    ) -> None:
+        self.layout = layout or SceneLayout()
+        self.client: BulletClient = connect(renderer)
+        cid = self.client.id
+        p.setGravity(0, 0, -9.81, physicsClientId=cid)
+        p.setTimeStep(_TIME_STEP, physicsClientId=cid)
+        self.time = 0.0
+        self.sensor = RGBDSensor(camera=default_camera(self.layout), noise=noise or DepthNoiseModel())
+        self.region = TargetRegion.from_layout(self.layout)
+        self.static_bodies: dict[str, int] = {}
+        self._build_cell()
+        self.robot: DualArmRobot | None = (
+            DualArmRobot(cid, default_arm_specs(self.layout)) if with_robot else None
+        )
+        self.objects: dict[int, ObjectAsset] = {}
+        self.judge = GroundTruthJudge(cid, self.objects)
+
+    # ------------------------------------------------------------------ build
+    def _build_cell(self) -> None:
+        cid, L = self.client.id, self.layout
+        tx, ty, tz = L.table_size
+        self.static_bodies["table"] = _box(
+            cid, (tx / 2, ty / 2, tz / 2), (L.table_x_min + tx / 2, 0.0, -tz / 2),
+            (0.78, 0.74, 0.68, 1.0),
+        )
+        sx, sy, sz = L.torso_size
+        floor_z = -0.75
+        self.static_bodies["torso"] = _box(
+            cid, (sx / 2, sy / 2, sz / 2), (*L.torso_center_xy, floor_z + sz / 2),
+            (0.25, 0.27, 0.3, 1.0),
+        )
+        eye = np.asarray(L.camera_eye)
+        mast_top = eye[2] + 0.05
+        mast_x = L.torso_center_xy[0] + sx / 2
+        self.static_bodies["camera_arm"] = _box(
+            cid, ((eye[0] - mast_x) / 2 + 0.02, 0.015, 0.015),
+            ((eye[0] + mast_x) / 2 - 0.03, 0.0, mast_top), (0.2, 0.2, 0.22, 1.0),
+        )
+        # The camera housing sits just behind the optical centre so it never occludes the view.
+        back = eye - 0.035 * default_camera(L).T_world_cam[:3, 2]
+        self.static_bodies["camera"] = _box(cid, (0.013, 0.031, 0.031), back, (0.1, 0.1, 0.1, 1.0))
+        floor = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
+        self.static_bodies["floor"] = p.createMultiBody(
+            0, floor, -1, basePosition=[0, 0, floor_z], physicsClientId=cid
+        )
+        self.static_bodies["bin"] = create_bin(self.region, cid)
+
+    # ---------------------------------------------------------------- objects
+    def add_object(self, asset: ObjectAsset | str, T_world_obj: np.ndarray) -> int:
+        """Create a task object at ``T_world_obj (4, 4)``; returns its body id."""
+        if isinstance(asset, str):
+            asset = builtin_object(asset)
+        T = np.asarray(T_world_obj, dtype=np.float64)
+        if T.shape != (4, 4):
+            raise ValueError(f"T_world_obj must have shape (4, 4), got {T.shape}")
+        body = create_object_body(asset, T, self.client.id)
+        self.objects[body] = asset
+        return body
+
+    def remove_object(self, body: int) -> None:
+        """Remove a task object."""
+        if body not in self.objects:
+            raise ValueError(f"body {body} is not a task object; known: {sorted(self.objects)}")
+        p.removeBody(body, physicsClientId=self.client.id)
+        del self.objects[body]
+
+    def clear_objects(self) -> None:
+        """Remove every task object."""
+        for body in list(self.objects):
+            self.remove_object(body)
+
+    def setup_task(self, task: Task, asset: ObjectAsset | None = None, settle: bool = True) -> int:
+        """Clear the table and put the task's object at its initial pose; returns its body id."""
+        asset = asset or builtin_object(task.object_name)
+        self.clear_objects()
+        T = task.pose(asset, table_z=0.0)
+        T[2, 3] += 0.001  # drop from 1 mm so the object settles onto the table
+        body = self.add_object(asset, T)
+        if settle:
+            self.settle()
+        return body
+
+    # ---------------------------------------------------------------- physics
+    def step(self, n: int = 1) -> None:
+        """Advance the physics by ``n`` steps of 1/240 s."""
+        for _ in range(int(n)):
+            p.stepSimulation(physicsClientId=self.client.id)
+        self.time += n * _TIME_STEP
+
+    def settle(self, max_steps: int = 720, speed_tol: float = 1e-3) -> int:
+        """Step until every task object is at rest (or ``max_steps``); returns steps taken."""
+        steps = 0
+        while steps < max_steps:
+            self.step(24)
+            steps += 24
+            speeds = [
+                np.linalg.norm(np.concatenate(p.getBaseVelocity(b, physicsClientId=self.client.id)))
+                for b in self.objects
+            ]
+            if all(s < speed_tol for s in speeds):
+                break
+        return steps
+
+    # ---------------------------------------------------------------- sensing
+    @property
+    def camera(self) -> CameraModel:
+        """The torso camera's model (intrinsics and ``T_world_cam``)."""
+        return self.sensor.camera
+
+    def capture(self, rng: np.random.Generator) -> RGBDFrame:
+        """A noisy RGB-D frame from the torso camera, as the real sensor gives it."""
+        return self.sensor.capture(self.client, rng, time=self.time)
+
+    def robot_state(self) -> RobotState:
+        """Joint positions of both arms and the gripper opening (the encoders)."""
+        if self.robot is None:
+            raise RuntimeError("this world was built without the robot")
+        return self.robot.state(self.time)
+
+    def overview(self, width: int = 960, height: int = 720) -> np.ndarray:
+        """An RGB picture ``(height, width, 3) uint8`` of the whole cell from a viewer's corner."""
+        f = 0.9 * width
+        cam = CameraModel.from_intrinsics(
+            f, f, width / 2, height / 2, width, height,
+            T_world_cam=look_at(np.array([1.45, 0.95, 1.05]), np.array([0.25, -0.05, 0.12])),
+        )
+        return render(self.client, cam, segmentation=False, shadow=True).rgb
+
+    # -------------------------------------------------------------- lifetime
+    def close(self) -> None:
+        """Disconnect from pybullet (idempotent)."""
+        self.client.close()
+
+    def __enter__(self) -> SimWorld:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
