@@ -49,8 +49,10 @@ def main() -> None:
         with world:
             world.setup_task(task)
             rng = np.random.default_rng(0)
-            render_ms = _time_ms(lambda w=world: w.sensor.render_perfect(w.client, False), args.frames)
-            capture_ms = _time_ms(lambda w=world: w.capture(rng), args.frames)
+            render_ms = _time_ms(
+                lambda w=world: w.sensor.render_perfect(w.client, False), args.frames
+            )
+            capture_ms = _time_ms(lambda w=world, r=rng: w.capture(r), args.frames)
             rows[name] = (render_ms, capture_ms)
     print(f"task {task.index}: {task.object_name}, 640x480, median of {args.frames} frames")
     print(f"{'renderer':10s} {'render ms':>10s} {'capture ms':>11s}")

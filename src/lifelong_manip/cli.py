@@ -20,7 +20,9 @@ __all__ = ["main"]
 def _cmd_scene(args: argparse.Namespace) -> int:
     from .sim.export import write_scene
 
-    paths = write_scene(Path(args.out), seed=args.seed, task_index=args.task, renderer=args.renderer)
+    paths = write_scene(
+        Path(args.out), seed=args.seed, task_index=args.task, renderer=args.renderer
+    )
     for name, path in paths.items():
         print(f"wrote {name:18s} {path}")
     return 0
@@ -37,7 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     scene = sub.add_parser("scene", help="write the RGB-D frame of one simulated task")
     scene.add_argument("--seed", type=int, default=0, help="seed of the task sequence and noise")
-    scene.add_argument("--task", type=int, default=0, help="index of the task in the sequence (0-54)")
+    scene.add_argument(
+        "--task", type=int, default=0, help="index of the task in the sequence (0-54)"
+    )
     scene.add_argument("--out", default="scene", help="output folder (default: ./scene)")
     scene.add_argument("--renderer", choices=("auto", "egl", "tiny"), default="auto")
     scene.set_defaults(func=_cmd_scene)

@@ -23,7 +23,12 @@ def test_rendered_box_matches_the_camera_model(client):
     body = p.createMultiBody(0, col, vis, basePosition=[0.5, 0.05, half], physicsClientId=cid)
     # An off-centre principal point catches a sign error in the projection matrix.
     camera = CameraModel.from_intrinsics(
-        459.906, 460.156, 347.191, 256.039, 640, 480,
+        459.906,
+        460.156,
+        347.191,
+        256.039,
+        640,
+        480,
         look_at(np.array([0.0, 0.0, 0.6]), np.array([0.45, 0.0, 0.0])),
     )
     out = render(client, camera)
@@ -50,8 +55,15 @@ def test_rendered_box_matches_the_camera_model(client):
 
 
 def test_background_is_invalid(client):
-    camera = CameraModel.from_intrinsics(100, 100, 32, 24, 64, 48, look_at(
-        np.array([0.0, 0.0, 5.0]), np.array([0.0, 0.0, 100.0]), up=np.array([1.0, 0, 0])))
+    camera = CameraModel.from_intrinsics(
+        100,
+        100,
+        32,
+        24,
+        64,
+        48,
+        look_at(np.array([0.0, 0.0, 5.0]), np.array([0.0, 0.0, 100.0]), up=np.array([1.0, 0, 0])),
+    )
     out = render(client, camera)
     assert out.depth.dtype == np.float32 and out.rgb.shape == (48, 64, 3)
     assert np.all(out.depth == 0)

@@ -276,9 +276,7 @@ class CameraModel:
             valid &= mask.astype(bool)
         v, u = np.nonzero(valid)
         z = depth[v, u].astype(np.float64)
-        points = np.stack(
-            [(u - self.cx) / self.fx * z, (v - self.cy) / self.fy * z, z], axis=1
-        )
+        points = np.stack([(u - self.cx) / self.fx * z, (v - self.cy) / self.fy * z, z], axis=1)
         if frame == "camera":
             return points
         if frame == "world":
@@ -304,7 +302,7 @@ class CameraModel:
         return self.cam_to_world(corners)
 
     def in_frustum(self, points_world: np.ndarray, near: float, far: float) -> np.ndarray:
-        """Whether world points ``(n, 3)`` lie in the frustum ``near <= z <= far``, ``(n,) bool``."""
+        """Whether world points ``(n, 3)`` lie in the frustum ``near <= z <= far``: (n,) bool."""
         uv, z = self.project_world(points_world)
         return self.in_image(uv) & (z >= near) & (z <= far)
 

@@ -60,7 +60,7 @@ class RGBDFrame:
         return self.depth > 0
 
     def points(self, mask: np.ndarray | None = None, frame: str = "world") -> np.ndarray:
-        """Valid (and masked) pixels as points ``(n, 3)`` in the ``"world"`` or ``"camera"`` frame."""
+        """Valid (and masked) pixels as points ``(n, 3)`` in the world or camera frame."""
         return self.camera.depth_to_points(self.depth, mask=mask, frame=frame)
 
 

@@ -1,1 +1,1 @@
-"""PyBullet simulation of the dual-arm robot, RGB-D camera, objects, tasks and the ground-truth judge."""
+"""PyBullet simulation: dual-arm robot, RGB-D camera, objects, tasks, ground-truth judge."""

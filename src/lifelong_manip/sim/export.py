@@ -9,6 +9,7 @@ Files written into the output folder:
 - ``camera.json``: ``width, height, fx, fy, cx, cy, K, T_world_cam, depth_scale``.
 - ``task.json``: the task (object, face, yaw, position) and the seed.
 - ``robot_state.json``: joint positions of both arms (what the encoders read).
+- ``overview.png``: the work cell seen from a viewer's corner (for people).
 """
 
 from __future__ import annotations
@@ -96,4 +97,6 @@ def write_scene(out: Path, seed: int, task_index: int, renderer: str = "auto") -
         _write_json(paths["task.json"], {"seed": seed, **task.to_dict()})
         paths["robot_state.json"] = out / "robot_state.json"
         _write_json(paths["robot_state.json"], world.robot_state().to_dict())
+        paths["overview.png"] = out / "overview.png"
+        _write_png(paths["overview.png"], world.overview()[..., ::-1])
     return paths

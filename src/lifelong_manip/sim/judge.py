@@ -13,7 +13,7 @@ import numpy as np
 import pybullet as p
 import trimesh
 
-from .objects import ObjectAsset
+from .objects import ObjectAsset, get_object_pose
 from .region import TargetRegion
 
 __all__ = ["Contact", "GroundTruthJudge"]
@@ -66,11 +66,7 @@ class GroundTruthJudge:
     def object_pose(self, body: int) -> np.ndarray:
         """True pose ``T_world_obj (4, 4)`` of a task object."""
         self._asset(body)
-        pos, quat = p.getBasePositionAndOrientation(body, physicsClientId=self.client)
-        T = np.eye(4)
-        T[:3, :3] = np.asarray(p.getMatrixFromQuaternion(quat)).reshape(3, 3)
-        T[:3, 3] = pos
-        return T
+        return get_object_pose(body, self.client)
 
     def object_mesh(self, body: int, frame: str = "world") -> trimesh.Trimesh:
         """Ground-truth mesh of a task object, in the ``"world"`` or ``"object"`` frame."""
@@ -93,10 +89,13 @@ class GroundTruthJudge:
 
     def in_collision(self, body_a: int, body_b: int, margin: float = 0.0) -> bool:
         """Whether two bodies are closer than ``margin`` (penetrating if margin is 0)."""
-        points = p.getClosestPoints(body_a, body_b, distance=max(margin, 0.0),
-                                    physicsClientId=self.client)
-        return any(c[8] < margin - 1e-4 for c in points) if margin > 0 else any(
-            c[8] < -1e-4 for c in points
+        points = p.getClosestPoints(
+            body_a, body_b, distance=max(margin, 0.0), physicsClientId=self.client
+        )
+        return (
+            any(c[8] < margin - 1e-4 for c in points)
+            if margin > 0
+            else any(c[8] < -1e-4 for c in points)
         )
 
     def colliding_bodies(self, body: int, candidates: list[int], margin: float = 0.0) -> list[int]:

@@ -173,7 +173,7 @@ class DepthNoiseModel:
         return self.quantize(out)
 
     def apply_rgb(self, rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Add Gaussian noise of ``rgb_sigma`` levels and a slight blur to an ``(H, W, 3) uint8`` image."""
+        """Blur slightly and add Gaussian noise of ``rgb_sigma`` levels to ``(H, W, 3) uint8``."""
         rgb = np.asarray(rgb)
         if rgb.ndim != 3 or rgb.shape[2] != 3:
             raise ValueError(f"rgb must have shape (H, W, 3), got {rgb.shape}")

@@ -58,7 +58,7 @@ class TargetRegion:
         return local @ self.T_world_region[:3, :3].T + self.T_world_region[:3, 3]
 
     def contains(self, points_world: np.ndarray, tol: float = 0.0) -> np.ndarray:
-        """Whether world points ``(n, 3)`` lie in the inner volume (grown by ``tol``), ``(n,) bool``."""
+        """Whether world points ``(n, 3)`` lie in the inner volume grown by ``tol``: (n,) bool."""
         points = np.asarray(points_world, dtype=np.float64)
         if points.ndim != 2 or points.shape[1] != 3:
             raise ValueError(f"points_world must have shape (n, 3), got {points.shape}")
@@ -81,19 +81,27 @@ def create_bin(region: TargetRegion, client: int, rgba=(0.55, 0.42, 0.3, 1.0)) -
     half = [list(h) for h, _ in parts]
     centres = [list(c) for _, c in parts]
     col = p.createCollisionShapeArray(
-        [p.GEOM_BOX] * len(parts), halfExtents=half, collisionFramePositions=centres,
+        [p.GEOM_BOX] * len(parts),
+        halfExtents=half,
+        collisionFramePositions=centres,
         physicsClientId=client,
     )
     vis = p.createVisualShapeArray(
-        [p.GEOM_BOX] * len(parts), halfExtents=half, visualFramePositions=centres,
-        rgbaColors=[list(rgba)] * len(parts), physicsClientId=client,
+        [p.GEOM_BOX] * len(parts),
+        halfExtents=half,
+        visualFramePositions=centres,
+        rgbaColors=[list(rgba)] * len(parts),
+        physicsClientId=client,
     )
     from scipy.spatial.transform import Rotation
 
     quat = Rotation.from_matrix(region.T_world_region[:3, :3]).as_quat()
     body = p.createMultiBody(
-        baseMass=0.0, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
-        basePosition=region.T_world_region[:3, 3].tolist(), baseOrientation=quat.tolist(),
+        baseMass=0.0,
+        baseCollisionShapeIndex=col,
+        baseVisualShapeIndex=vis,
+        basePosition=region.T_world_region[:3, 3].tolist(),
+        baseOrientation=quat.tolist(),
         physicsClientId=client,
     )
     p.changeVisualShape(body, -1, specularColor=[0.05, 0.05, 0.05], physicsClientId=client)

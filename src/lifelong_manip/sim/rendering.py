@@ -112,7 +112,9 @@ def connect(renderer: str = "auto") -> BulletClient:
         loader = pkgutil.get_loader("eglRenderer")
         if loader is not None:
             with _quiet_stdout():
-                plugin = p.loadPlugin(loader.get_filename(), "_eglRendererPlugin", physicsClientId=cid)
+                plugin = p.loadPlugin(
+                    loader.get_filename(), "_eglRendererPlugin", physicsClientId=cid
+                )
         if plugin < 0:
             if renderer == "egl":
                 p.disconnect(cid)

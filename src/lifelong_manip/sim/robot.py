@@ -121,7 +121,12 @@ def default_arm_specs(layout: SceneLayout | None = None) -> dict[str, ArmSpec]:
             "left", str(suction_arm_urdf()), layout.arm_base_left, 0.0, SuctionTool(), home_left
         ),
         "right": ArmSpec(
-            "right", str(gripper_arm_urdf()), layout.arm_base_right, 0.0, ParallelGripper(), home_right
+            "right",
+            str(gripper_arm_urdf()),
+            layout.arm_base_right,
+            0.0,
+            ParallelGripper(),
+            home_right,
         ),
     }
 
@@ -237,8 +242,12 @@ class DualArmRobot:
         for j, value in zip(self._joints[arm], q, strict=True):
             p.resetJointState(self.bodies[arm], j, float(value), physicsClientId=self.client)
             p.setJointMotorControl2(
-                self.bodies[arm], j, p.POSITION_CONTROL, targetPosition=float(value),
-                force=500.0, physicsClientId=self.client,
+                self.bodies[arm],
+                j,
+                p.POSITION_CONTROL,
+                targetPosition=float(value),
+                force=500.0,
+                physicsClientId=self.client,
             )
 
     def joint_positions(self, arm: str) -> np.ndarray:
@@ -256,7 +265,11 @@ class DualArmRobot:
         for j in self._fingers:
             p.resetJointState(body, j, half, physicsClientId=self.client)
             p.setJointMotorControl2(
-                body, j, p.POSITION_CONTROL, targetPosition=half, force=40.0,
+                body,
+                j,
+                p.POSITION_CONTROL,
+                targetPosition=half,
+                force=40.0,
                 physicsClientId=self.client,
             )
 
@@ -284,15 +297,23 @@ class DualArmRobot:
         self.release_suction()
         arm = next(n for n, s in self.specs.items() if isinstance(s.tool, SuctionTool))
         link = self._links[arm][self.specs[arm].tool.link]
-        tip = p.getLinkState(self.bodies[arm], link, computeForwardKinematics=True,
-                             physicsClientId=self.client)
+        tip = p.getLinkState(
+            self.bodies[arm], link, computeForwardKinematics=True, physicsClientId=self.client
+        )
         obj_pos, obj_quat = p.getBasePositionAndOrientation(body, physicsClientId=self.client)
         inv_pos, inv_quat = p.invertTransform(tip[4], tip[5])
         rel_pos, rel_quat = p.multiplyTransforms(inv_pos, inv_quat, obj_pos, obj_quat)
         self._suction = p.createConstraint(
-            self.bodies[arm], link, body, -1, p.JOINT_FIXED, [0, 0, 0],
-            parentFramePosition=rel_pos, childFramePosition=[0, 0, 0],
-            parentFrameOrientation=rel_quat, physicsClientId=self.client,
+            self.bodies[arm],
+            link,
+            body,
+            -1,
+            p.JOINT_FIXED,
+            [0, 0, 0],
+            parentFramePosition=rel_pos,
+            childFramePosition=[0, 0, 0],
+            parentFrameOrientation=rel_quat,
+            physicsClientId=self.client,
         )
         return self._suction
 

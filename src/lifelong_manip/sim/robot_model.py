@@ -18,7 +18,14 @@ import pybullet as p
 
 from ..geometry.camera import CameraModel
 from .rendering import BulletClient, connect, render
-from .robot import ARM_JOINTS, ArmSpec, RobotState, default_arm_specs, joint_index_map, link_index_map
+from .robot import (
+    ARM_JOINTS,
+    ArmSpec,
+    RobotState,
+    default_arm_specs,
+    joint_index_map,
+    link_index_map,
+)
 from .robot import load_arm as _load_arm
 
 __all__ = ["RobotModel"]
@@ -62,7 +69,8 @@ class RobotModel:
             self._joints[name] = [jmap[j] for j in ARM_JOINTS]
             self._links[name] = link_index_map(body, cid)
             self._movable[name] = [
-                j for j in range(p.getNumJoints(body, physicsClientId=cid))
+                j
+                for j in range(p.getNumJoints(body, physicsClientId=cid))
                 if p.getJointInfo(body, j, physicsClientId=cid)[2] != p.JOINT_FIXED
             ]
             info = [p.getJointInfo(body, j, physicsClientId=cid) for j in self._joints[name]]
@@ -105,8 +113,9 @@ class RobotModel:
             jmap = joint_index_map(body, self._client.id)
             for name in ("panda_finger_joint1", "panda_finger_joint2"):
                 if name in jmap:
-                    p.resetJointState(body, jmap[name], state.gripper_opening / 2,
-                                      physicsClientId=self._client.id)
+                    p.resetJointState(
+                        body, jmap[name], state.gripper_opening / 2, physicsClientId=self._client.id
+                    )
 
     # -------------------------------------------------------------- kinematics
     def link_pose(self, arm: str, link: str, q: np.ndarray | None = None) -> np.ndarray:
@@ -118,11 +127,16 @@ class RobotModel:
         if link not in links:
             raise ValueError(f"arm {arm!r} has no link {link!r}; links: {sorted(links)}")
         if links[link] == -1:
-            pos, quat = p.getBasePositionAndOrientation(self.bodies[arm],
-                                                        physicsClientId=self._client.id)
+            pos, quat = p.getBasePositionAndOrientation(
+                self.bodies[arm], physicsClientId=self._client.id
+            )
             return _pose_from_link_state((None, None, None, None, pos, quat))
-        state = p.getLinkState(self.bodies[arm], links[link], computeForwardKinematics=True,
-                               physicsClientId=self._client.id)
+        state = p.getLinkState(
+            self.bodies[arm],
+            links[link],
+            computeForwardKinematics=True,
+            physicsClientId=self._client.id,
+        )
         return _pose_from_link_state(state)
 
     def tool_pose(self, arm: str, q: np.ndarray | None = None) -> np.ndarray:
@@ -175,8 +189,13 @@ class RobotModel:
             self._set(arm, seed)
             for _ in range(max_iters):
                 sol = p.calculateInverseKinematics(
-                    body, tool_link, T[:3, 3].tolist(), quat, maxNumIterations=20,
-                    residualThreshold=1e-6, physicsClientId=cid,
+                    body,
+                    tool_link,
+                    T[:3, 3].tolist(),
+                    quat,
+                    maxNumIterations=20,
+                    residualThreshold=1e-6,
+                    physicsClientId=cid,
                 )
                 q = np.asarray(sol)[arm_slots]
                 # Wrap revolute joints with a range of 2 pi or more into their limits.
@@ -237,7 +256,9 @@ class RobotModel:
         if observed_depth is not None:
             observed = np.asarray(observed_depth, dtype=np.float32)
             if observed.shape != depth.shape:
-                raise ValueError(f"observed_depth must have shape {depth.shape}, got {observed.shape}")
+                raise ValueError(
+                    f"observed_depth must have shape {depth.shape}, got {observed.shape}"
+                )
             in_front = (observed > 0) & (observed < depth - tolerance)
             mask &= ~in_front
         if dilate_px > 0:

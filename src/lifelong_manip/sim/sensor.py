@@ -21,7 +21,14 @@ from .rendering import BulletClient, RenderOutput, render
 __all__ = ["DEPTH_SCALE", "L515_480P", "RGBDSensor", "default_camera"]
 
 #: Intrinsics of a RealSense L515 at 640 x 480.
-L515_480P = {"width": 640, "height": 480, "fx": 459.906, "fy": 460.156, "cx": 347.191, "cy": 256.039}
+L515_480P = {
+    "width": 640,
+    "height": 480,
+    "fx": 459.906,
+    "fy": 460.156,
+    "cx": 347.191,
+    "cy": 256.039,
+}
 #: Units per metre of the 16-bit depth images written to disk (0.25 mm steps).
 DEPTH_SCALE = 4000.0
 

@@ -49,7 +49,9 @@ class Task:
     def pose(self, asset: ObjectAsset, table_z: float = 0.0) -> np.ndarray:
         """Initial ``T_world_obj (4, 4)`` of the object, resting on the table."""
         if asset.name != self.object_name:
-            raise ValueError(f"task {self.index} is for {self.object_name!r}, got asset {asset.name!r}")
+            raise ValueError(
+                f"task {self.index} is for {self.object_name!r}, got asset {asset.name!r}"
+            )
         return asset.resting_pose(self.face, self.yaw, np.asarray(self.xy), table_z)
 
     def to_dict(self) -> dict:
@@ -62,8 +64,11 @@ class Task:
     def from_dict(cls, data: Mapping) -> Task:
         """Inverse of :meth:`to_dict`."""
         return cls(
-            int(data["index"]), str(data["object_name"]), int(data["face"]),
-            float(data["yaw"]), (float(data["xy"][0]), float(data["xy"][1])),
+            int(data["index"]),
+            str(data["object_name"]),
+            int(data["face"]),
+            float(data["yaw"]),
+            (float(data["xy"][0]), float(data["xy"][1])),
         )
 
 
@@ -125,8 +130,10 @@ def generate_tasks(
                 object_name=name,
                 face=int(rng.integers(n_faces)),
                 yaw=float(rng.uniform(-np.pi, np.pi)),
-                xy=(float(rng.uniform(area.x_min, area.x_max)),
-                    float(rng.uniform(area.y_min, area.y_max))),
+                xy=(
+                    float(rng.uniform(area.x_min, area.x_max)),
+                    float(rng.uniform(area.y_min, area.y_max)),
+                ),
             )
         )
     return tasks

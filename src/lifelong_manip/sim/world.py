@@ -40,8 +40,9 @@ _TIME_STEP = 1.0 / 240.0
 
 def _box(client: int, half, pos, rgba, mass: float = 0.0) -> int:
     col = p.createCollisionShape(p.GEOM_BOX, halfExtents=list(half), physicsClientId=client)
-    vis = p.createVisualShape(p.GEOM_BOX, halfExtents=list(half), rgbaColor=list(rgba),
-                              physicsClientId=client)
+    vis = p.createVisualShape(
+        p.GEOM_BOX, halfExtents=list(half), rgbaColor=list(rgba), physicsClientId=client
+    )
     body = p.createMultiBody(mass, col, vis, basePosition=list(pos), physicsClientId=client)
     p.changeVisualShape(body, -1, specularColor=[0.05, 0.05, 0.05], physicsClientId=client)
     return body
@@ -75,7 +76,9 @@ class SimWorld:
         p.setGravity(0, 0, -9.81, physicsClientId=cid)
         p.setTimeStep(_TIME_STEP, physicsClientId=cid)
         self.time = 0.0
-        self.sensor = RGBDSensor(camera=default_camera(self.layout), noise=noise or DepthNoiseModel())
+        self.sensor = RGBDSensor(
+            camera=default_camera(self.layout), noise=noise or DepthNoiseModel()
+        )
         self.region = TargetRegion.from_layout(self.layout)
         self.static_bodies: dict[str, int] = {}
         self._build_cell()
@@ -90,21 +93,27 @@ class SimWorld:
         cid, L = self.client.id, self.layout
         tx, ty, tz = L.table_size
         self.static_bodies["table"] = _box(
-            cid, (tx / 2, ty / 2, tz / 2), (L.table_x_min + tx / 2, 0.0, -tz / 2),
+            cid,
+            (tx / 2, ty / 2, tz / 2),
+            (L.table_x_min + tx / 2, 0.0, -tz / 2),
             (0.78, 0.74, 0.68, 1.0),
         )
         sx, sy, sz = L.torso_size
         floor_z = -0.75
         self.static_bodies["torso"] = _box(
-            cid, (sx / 2, sy / 2, sz / 2), (*L.torso_center_xy, floor_z + sz / 2),
+            cid,
+            (sx / 2, sy / 2, sz / 2),
+            (*L.torso_center_xy, floor_z + sz / 2),
             (0.25, 0.27, 0.3, 1.0),
         )
         eye = np.asarray(L.camera_eye)
         mast_top = eye[2] + 0.05
         mast_x = L.torso_center_xy[0] + sx / 2
         self.static_bodies["camera_arm"] = _box(
-            cid, ((eye[0] - mast_x) / 2 + 0.02, 0.015, 0.015),
-            ((eye[0] + mast_x) / 2 - 0.03, 0.0, mast_top), (0.2, 0.2, 0.22, 1.0),
+            cid,
+            ((eye[0] - mast_x) / 2 + 0.02, 0.015, 0.015),
+            ((eye[0] + mast_x) / 2 - 0.03, 0.0, mast_top),
+            (0.2, 0.2, 0.22, 1.0),
         )
         # The camera housing sits just behind the optical centre so it never occludes the view.
         back = eye - 0.035 * default_camera(L).T_world_cam[:3, 2]
@@ -191,7 +200,12 @@ class SimWorld:
         """An RGB picture ``(height, width, 3) uint8`` of the whole cell from a viewer's corner."""
         f = 0.9 * width
         cam = CameraModel.from_intrinsics(
-            f, f, width / 2, height / 2, width, height,
+            f,
+            f,
+            width / 2,
+            height / 2,
+            width,
+            height,
             T_world_cam=look_at(np.array([1.45, 0.95, 1.05]), np.array([0.25, -0.05, 0.12])),
         )
         return render(self.client, cam, segmentation=False, shadow=True).rgb
