@@ -6,6 +6,7 @@ import pybullet as p
 import pytest
 
 from lifelong_manip.cli import main
+from lifelong_manip.geometry.chamfer import nearest_distances
 from lifelong_manip.geometry.se3 import rotation_angle
 from lifelong_manip.sim.objects import BUILTIN_OBJECTS, builtin_object, set_object_pose
 from lifelong_manip.sim.tasks import Task
@@ -69,11 +70,9 @@ def test_captured_frame_shows_the_object(world):
     err = frame.depth[both] - perfect.depth[both]
     assert 0.0005 < np.median(np.abs(err)) < 0.003  # noisy, by millimetres
     # Back-projected object pixels lie on the true mesh.
-    import trimesh
-
     mesh = world.judge.object_mesh(body)
-    pts = frame.points(mask=both)
-    _, dist, _ = trimesh.proximity.closest_point(mesh, pts[::20])
+    surface = mesh.sample(50000, seed=0)
+    dist = nearest_distances(frame.points(mask=both), surface)
     assert np.median(dist) < 0.003
 
 

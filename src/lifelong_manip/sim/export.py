@@ -15,13 +15,12 @@ Files written into the output folder:
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from ..fileio import atomic_write_bytes
 from ..geometry.frame import RGBDFrame, encode_depth
 from .sensor import DEPTH_SCALE
 from .tasks import paper_protocol, task_by_index
@@ -30,26 +29,15 @@ from .world import SimWorld
 __all__ = ["depth_visualisation", "write_scene", "write_frame"]
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _write_png(path: Path, image: np.ndarray) -> None:
     ok, buf = cv2.imencode(".png", image)
     if not ok:
         raise OSError(f"could not encode {path}")
-    _atomic_write_bytes(path, buf.tobytes())
+    atomic_write_bytes(path, buf.tobytes())
 
 
 def _write_json(path: Path, data: dict) -> None:
-    _atomic_write_bytes(path, (json.dumps(data, indent=2) + "\n").encode())
+    atomic_write_bytes(path, (json.dumps(data, indent=2) + "\n").encode())
 
 
 def depth_visualisation(depth: np.ndarray, near: float | None = None, far: float | None = None):

@@ -11,7 +11,7 @@ Default layout (metres)::
                  |
      torso ---- o-------------------> x      pick area x 0.33..0.58, y -0.14..0.14
      (camera on |                            handoff zone around (0.36, 0, 0.30)
-      its mast) |                            target bin centred at (0.50, -0.32)
+      its mast) |                            target bin centred at (0.52, -0.28)
                  right arm (gripper) base (0.0, -0.30)
 
 The camera sits on the torso mast at about 0.6 m above the table, looking down
@@ -105,7 +105,7 @@ class SceneLayout:
     pick_area: Box2D = field(default_factory=lambda: Box2D(0.33, 0.58, -0.14, 0.14))
     handoff_center: tuple[float, float, float] = (0.36, 0.0, 0.30)
     handoff_radius: float = 0.05
-    bin_center_xy: tuple[float, float] = (0.50, -0.33)
+    bin_center_xy: tuple[float, float] = (0.52, -0.28)
     bin_inner_size: tuple[float, float, float] = (0.27, 0.12, 0.17)
     bin_wall: float = 0.01
 

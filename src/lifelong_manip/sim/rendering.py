@@ -149,6 +149,20 @@ def projection_matrix(camera: CameraModel, near: float, far: float) -> list[floa
     return P.T.reshape(-1).tolist()
 
 
+def _camera_image(client: BulletClient, camera: CameraModel, near, far, flags, shadow):
+    return p.getCameraImage(
+        camera.width,
+        camera.height,
+        viewMatrix=view_matrix(camera),
+        projectionMatrix=projection_matrix(camera, near, far),
+        renderer=client.renderer,
+        flags=flags,
+        shadow=int(shadow),
+        lightDirection=[0.4, 0.2, 1.0],
+        physicsClientId=client.id,
+    )
+
+
 @dataclass
 class RenderOutput:
     """One rendered image set.
@@ -191,17 +205,9 @@ def render(
         Cast shadows (TinyRenderer only).
     """
     flags = 0 if segmentation else p.ER_NO_SEGMENTATION_MASK
-    _, _, rgba, zbuf, seg = p.getCameraImage(
-        camera.width,
-        camera.height,
-        viewMatrix=view_matrix(camera),
-        projectionMatrix=projection_matrix(camera, near, far),
-        renderer=client.renderer,
-        flags=flags,
-        shadow=int(shadow),
-        lightDirection=[0.4, 0.2, 1.0],
-        physicsClientId=client.id,
-    )
+    # The EGL plugin prints its GL vendor whenever it (re)allocates a frame buffer.
+    with _quiet_stdout() if client.egl else contextlib.nullcontext():
+        _, _, rgba, zbuf, seg = _camera_image(client, camera, near, far, flags, shadow)
     shape = (camera.height, camera.width)
     rgb = np.asarray(rgba, dtype=np.uint8).reshape(*shape, 4)[..., :3].copy()
     zbuf = np.asarray(zbuf, dtype=np.float64).reshape(shape)

@@ -8,21 +8,20 @@ Mesh paths are made absolute so the generated files work from a cache folder.
 
 from __future__ import annotations
 
-import hashlib
 import logging
-import os
-import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pybullet_data
+
+from ..fileio import atomic_write_text
+from .objects.cache import cache_dir, content_hash
 
 __all__ = [
     "SUCTION_CUP_LENGTH",
     "SUCTION_CUP_RADIUS",
     "gripper_arm_urdf",
     "suction_arm_urdf",
-    "cache_dir",
 ]
 
 logger = logging.getLogger(__name__)
@@ -34,15 +33,6 @@ SUCTION_CUP_RADIUS = 0.018
 
 _PANDA = Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf"
 _HAND_LINKS = {"panda_hand", "panda_leftfinger", "panda_rightfinger", "panda_grasptarget"}
-
-
-def cache_dir(kind: str) -> Path:
-    """Folder for generated files: ``$LIFELONG_MANIP_CACHE/<kind>`` or ``~/.cache/...``."""
-    root = os.environ.get("LIFELONG_MANIP_CACHE")
-    base = Path(root) if root else Path.home() / ".cache" / "lifelong_manip"
-    path = base / kind
-    path.mkdir(parents=True, exist_ok=True)
-    return path
 
 
 def _absolute_meshes(root: ET.Element) -> None:
@@ -106,13 +96,11 @@ def _suction_cup_link() -> list[ET.Element]:
 
 
 def _write_once(text: str, stem: str) -> Path:
-    digest = hashlib.sha1(text.encode()).hexdigest()[:12]
-    path = cache_dir("robot") / f"{stem}-{digest}.urdf"
+    folder = cache_dir() / "robot"
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{stem}-{content_hash(text, length=12)}.urdf"
     if not path.exists():
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
+        atomic_write_text(path, text)
         logger.debug("wrote %s", path)
     return path
 
