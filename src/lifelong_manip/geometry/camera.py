@@ -20,6 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .validation import check_points
+
 __all__ = ["CameraModel"]
 
 
@@ -173,7 +175,7 @@ class CameraModel:
         z : (n,) float64
             Depth of each point along the optical axis.
         """
-        points = _check_points(points_cam, "points_cam")
+        points = check_points(points_cam, "points_cam", finite=False)
         z = points[:, 2]
         uv = np.full((len(points), 2), np.nan)
         front = z > 0
@@ -187,13 +189,13 @@ class CameraModel:
 
     def world_to_cam(self, points_world: np.ndarray) -> np.ndarray:
         """Express world points ``(n, 3)`` in the camera frame ``(n, 3)``."""
-        points = _check_points(points_world, "points_world")
+        points = check_points(points_world, "points_world", finite=False)
         T = self.T_cam_world
         return points @ T[:3, :3].T + T[:3, 3]
 
     def cam_to_world(self, points_cam: np.ndarray) -> np.ndarray:
         """Express camera points ``(n, 3)`` in the world frame ``(n, 3)``."""
-        points = _check_points(points_cam, "points_cam")
+        points = check_points(points_cam, "points_cam", finite=False)
         T = self.T_world_cam
         return points @ T[:3, :3].T + T[:3, 3]
 
@@ -343,10 +345,3 @@ class CameraModel:
             raise ValueError(f"depth must have shape {self.shape} (H, W), got {depth.shape}")
         depth = depth.astype(np.float64)
         return np.where(np.isfinite(depth), depth, 0.0)
-
-
-def _check_points(points: np.ndarray, name: str) -> np.ndarray:
-    points = np.asarray(points, dtype=np.float64)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (n, 3), got {points.shape}")
-    return points

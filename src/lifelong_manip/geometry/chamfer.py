@@ -25,19 +25,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .validation import check_points
+
 __all__ = ["chamfer_one_sided", "chamfer_symmetric", "nearest_distances"]
-
-
-def _check_cloud(points: object, name: str) -> np.ndarray:
-    """Return a finite, non-empty ``(n, 3)`` float64 array or raise ``ValueError``."""
-    arr = np.asarray(points, dtype=np.float64)
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (n, 3), got {arr.shape}")
-    if len(arr) == 0:
-        raise ValueError(f"{name} must not be empty, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite (no NaN or inf)")
-    return arr
 
 
 def nearest_distances(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
@@ -61,8 +51,8 @@ def nearest_distances(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
         If a cloud is empty, has the wrong shape, or holds NaN/inf.
 
     """
-    P = _check_cloud(P, "P")
-    Q = _check_cloud(Q, "Q")
+    P = check_points(P, "P", non_empty=True)
+    Q = check_points(Q, "Q", non_empty=True)
     distances, _ = cKDTree(Q).query(P, k=1)
     return np.asarray(distances, dtype=np.float64)
 

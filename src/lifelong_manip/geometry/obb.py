@@ -23,6 +23,7 @@ import numpy as np
 from trimesh.bounds import oriented_bounds, oriented_bounds_2D
 
 from .se3 import invert_transform, make_transform, transform_points
+from .validation import check_points
 
 __all__ = ["OrientedBox"]
 
@@ -37,16 +38,6 @@ _CONTAINS_SLACK = 1e-9
 
 # Corner i of the box has coordinate sign (-1 if bit k of i is 0 else +1) along axis k.
 _CORNER_SIGNS = np.array([[1.0 if (i >> k) & 1 else -1.0 for k in range(3)] for i in range(8)])
-
-
-def _check_cloud(points: object, name: str = "points") -> np.ndarray:
-    """Return ``points`` as a finite ``(n, 3)`` float64 array or raise ``ValueError``."""
-    arr = np.asarray(points, dtype=np.float64)
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (n, 3), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite (no NaN or inf)")
-    return arr
 
 
 def _right_handed(R: np.ndarray) -> np.ndarray:
@@ -168,7 +159,7 @@ class OrientedBox:
             ``True`` where ``|p_box| <= half_extents + tol`` on all three axes.
 
         """
-        points = _check_cloud(points)
+        points = check_points(points)
         local = transform_points(invert_transform(self.T_world_box), points)
         limit = self.half_extents + (tol + _CONTAINS_SLACK)
         return np.all(np.abs(local) <= limit, axis=1)
@@ -203,7 +194,7 @@ class OrientedBox:
             For fewer than 4 points, a wrong shape, or non-finite coordinates.
 
         """
-        points = _check_cloud(points)
+        points = check_points(points)
         if len(points) < 4:
             raise ValueError(f"from_points needs at least 4 points, got {len(points)}")
         _, sv, basis = np.linalg.svd(points - points.mean(axis=0), full_matrices=False)
@@ -238,7 +229,7 @@ class OrientedBox:
             Box with identity rotation; extents are in world x, y, z order.
 
         """
-        points = _check_cloud(points)
+        points = check_points(points)
         if len(points) == 0:
             raise ValueError("axis_aligned needs at least 1 point, got 0")
         lo, hi = points.min(axis=0), points.max(axis=0)

@@ -13,22 +13,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .validation import check_points
+
 __all__ = ["Plane", "fit_plane_ransac"]
 
 logger = logging.getLogger(__name__)
 
 # Upper bound on the number of (point, hypothesis) residuals held at once when scoring.
 _SCORE_BLOCK = 1 << 22
-
-
-def _check_cloud(points: object, name: str = "points") -> np.ndarray:
-    """Return a finite ``(n, 3)`` float64 array or raise ``ValueError``."""
-    arr = np.asarray(points, dtype=np.float64)
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (n, 3), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite (no NaN or inf)")
-    return arr
 
 
 def _check_vector(v: object, name: str) -> np.ndarray:
@@ -116,7 +108,7 @@ class Plane:
             Positive on the side the normal points to, metres.
 
         """
-        return _check_cloud(points) @ self.normal + self.d
+        return check_points(points) @ self.normal + self.d
 
     def project(self, points: np.ndarray) -> np.ndarray:
         """Orthogonal projection of points onto the plane.
@@ -132,7 +124,7 @@ class Plane:
             ``p - signed_distance(p) * normal``.
 
         """
-        points = _check_cloud(points)
+        points = check_points(points)
         return points - (points @ self.normal + self.d)[:, None] * self.normal
 
 
@@ -228,7 +220,7 @@ def fit_plane_ransac(
         plane with at least ``min_inliers`` inliers is found.
 
     """
-    points = _check_cloud(points)
+    points = check_points(points)
     n = len(points)
     if n < 3:
         raise ValueError(f"fit_plane_ransac needs at least 3 points, got {n}")
