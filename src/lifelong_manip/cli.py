@@ -5,6 +5,9 @@ Subcommands
 scene
     Set up one generated task in simulation and write its RGB-D frame,
     camera, task and robot state to a folder.
+fuse
+    Fuse a recorded RGB-D sequence (7-Scenes / 3DMatch layout) into one TSDF
+    volume and write its mesh.
 """
 
 from __future__ import annotations
@@ -28,6 +31,57 @@ def _cmd_scene(args: argparse.Namespace) -> int:
     return 0
 
 
+_MESH_FORMATS = (".ply", ".obj", ".stl")
+
+
+def _parse_intrinsics(text: str) -> tuple[float, float, float, float]:
+    """``"fx,fy,cx,cy"`` to four floats, or ``ValueError``."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 4:
+        raise ValueError(f"--intrinsics must be four numbers fx,fy,cx,cy, got {text!r}")
+    return values
+
+
+def _cmd_fuse(args: argparse.Namespace) -> int:
+    from .fileio import atomic_write_bytes
+    from .tsdf.recording import RecordingFolder, fuse_recording
+
+    out = Path(args.out)
+    if out.suffix.lower() not in _MESH_FORMATS:
+        raise ValueError(f"--out must end in one of {', '.join(_MESH_FORMATS)}, got {out}")
+    intrinsics = None if args.intrinsics is None else _parse_intrinsics(args.intrinsics)
+    folder = RecordingFolder(
+        args.dir, depth_scale=args.depth_scale, intrinsics=intrinsics, mask_dir=args.mask_dir
+    )
+    volume, stats = fuse_recording(
+        folder,
+        voxel_size=args.voxel_size,
+        frames=args.frames,
+        stride=args.stride,
+        max_depth=args.max_depth,
+    )
+    nx, ny, nz = stats.shape
+    print(
+        f"fused {stats.n_frames} frames of {folder.path} in {stats.seconds:.2f} s "
+        f"({stats.fps:.1f} frames per second)"
+    )
+    print(
+        f"volume {nx} x {ny} x {nz} = {stats.n_voxels:,} voxels of {stats.voxel_size * 1000:g} mm "
+        f"({stats.nbytes / 2**20:.1f} MiB)"
+    )
+    mesh = volume.mesh()
+    if len(mesh.faces) == 0:
+        raise ValueError("the fused volume holds no surface; nothing to write")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    data = mesh.export(file_type=out.suffix.lower()[1:])
+    atomic_write_bytes(out, data.encode() if isinstance(data, str) else data)
+    print(f"wrote mesh ({len(mesh.vertices):,} vertices, {len(mesh.faces):,} faces) to {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(
@@ -45,6 +99,32 @@ def build_parser() -> argparse.ArgumentParser:
     scene.add_argument("--out", default="scene", help="output folder (default: ./scene)")
     scene.add_argument("--renderer", choices=("auto", "egl", "tiny"), default="auto")
     scene.set_defaults(func=_cmd_scene)
+
+    fuse = sub.add_parser(
+        "fuse", help="fuse an RGB-D recording (7-Scenes / 3DMatch layout) into a TSDF mesh"
+    )
+    fuse.add_argument("dir", help="folder of frame-XXXXXX.{color,depth,pose}.* files")
+    fuse.add_argument("--voxel-size", type=float, required=True, help="voxel edge, metres")
+    fuse.add_argument("--frames", type=int, default=None, help="fuse at most N frames")
+    fuse.add_argument("--stride", type=int, default=1, help="fuse every S-th frame (default 1)")
+    fuse.add_argument(
+        "--depth-scale", type=float, default=1000.0, help="depth units per metre (default 1000)"
+    )
+    fuse.add_argument(
+        "--intrinsics",
+        default=None,
+        metavar="FX,FY,CX,CY",
+        help="pinhole intrinsics, pixels, if the recording has no camera-intrinsics.txt "
+        "(7-Scenes: 585,585,320,240)",
+    )
+    fuse.add_argument(
+        "--mask-dir", default=None, help="folder of object masks frame-XXXXXX[.mask].png"
+    )
+    fuse.add_argument(
+        "--max-depth", type=float, default=3.0, help="ignore depth beyond this, metres (3.0)"
+    )
+    fuse.add_argument("--out", required=True, help="mesh file to write (.ply, .obj or .stl)")
+    fuse.set_defaults(func=_cmd_fuse)
     return parser
 
 
