@@ -69,6 +69,22 @@ def test_background_is_invalid(client):
     assert np.all(out.depth == 0)
 
 
+def test_one_egl_client_per_process():
+    first = connect("auto")
+    try:
+        second = connect("auto")
+        assert not (first.egl and second.egl)
+        second.close()
+        if first.egl:
+            with pytest.raises(RuntimeError, match="holds the EGL renderer"):
+                connect("egl")
+    finally:
+        first.close()
+    again = connect("auto")
+    assert again.egl == first.egl  # released on close
+    again.close()
+
+
 def test_unknown_renderer():
     with pytest.raises(ValueError, match="renderer must be"):
         connect("vulkan")

@@ -55,6 +55,12 @@ class Box2D:
             & (xy[:, 1] <= self.y_max)
         )
 
+    def grown(self, margin: float) -> Box2D:
+        """The rectangle grown by ``margin`` on every side."""
+        return Box2D(
+            self.x_min - margin, self.x_max + margin, self.y_min - margin, self.y_max + margin
+        )
+
     def grid(self, n: int) -> np.ndarray:
         """An ``n x n`` grid of points covering the rectangle, ``(n*n, 2)``."""
         xs = np.linspace(self.x_min, self.x_max, n)
@@ -81,7 +87,10 @@ class SceneLayout:
     camera_eye, camera_target : (3,) float
         Camera optical centre and the point it looks at; the image "up" is +z.
     pick_area : Box2D
-        Where task objects are placed.
+        Where the centres of task objects are placed.
+    object_margin : float
+        How far an object's footprint may reach beyond the pick area; the
+        footprints stay within ``pick_area.grown(object_margin)``, clear of the bin.
     handoff_center : (3,) float
         Centre of the shared zone where the arms hand objects over, in front of
         the camera. ``handoff_radius`` is its size.
@@ -103,11 +112,22 @@ class SceneLayout:
     camera_eye: tuple[float, float, float] = (0.02, 0.0, 0.62)
     camera_target: tuple[float, float, float] = (0.46, 0.0, 0.0)
     pick_area: Box2D = field(default_factory=lambda: Box2D(0.33, 0.58, -0.14, 0.14))
+    object_margin: float = 0.06
     handoff_center: tuple[float, float, float] = (0.36, 0.0, 0.30)
     handoff_radius: float = 0.05
     bin_center_xy: tuple[float, float] = (0.52, -0.28)
     bin_inner_size: tuple[float, float, float] = (0.27, 0.12, 0.17)
     bin_wall: float = 0.01
+
+    def workspace(self, height: float = 0.45) -> tuple[np.ndarray, np.ndarray]:
+        """World box ``(lo (3,), hi (3,))`` where task objects stand: the objects' area
+        above the table up to ``height``. Perception uses it to ignore the bin.
+        """
+        area = self.pick_area.grown(self.object_margin)
+        return (
+            np.array([area.x_min, area.y_min, -0.02]),
+            np.array([area.x_max, area.y_max, height]),
+        )
 
     def __post_init__(self) -> None:
         if any(s <= 0 for s in self.bin_inner_size):

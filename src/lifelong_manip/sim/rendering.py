@@ -29,6 +29,10 @@ __all__ = ["BulletClient", "connect", "render", "view_matrix", "projection_matri
 
 logger = logging.getLogger(__name__)
 
+# Clients of this process that hold the EGL plugin. Two at once corrupt each other's
+# images (seen with pybullet 3.2.7 on Mesa), so later clients fall back to TinyRenderer.
+_EGL_CLIENTS: set[int] = set()
+
 # OpenCV camera axes (x right, y down, z forward) -> OpenGL (x right, y up, z back).
 _CV_TO_GL = np.diag([1.0, -1.0, -1.0, 1.0])
 
@@ -86,6 +90,7 @@ class BulletClient:
             if self._plugin >= 0:
                 p.unloadPlugin(self._plugin, physicsClientId=self.id)
             p.disconnect(self.id)
+        _EGL_CLIENTS.discard(self.id)
         self.id = -1
 
 
@@ -95,8 +100,9 @@ def connect(renderer: str = "auto") -> BulletClient:
     Parameters
     ----------
     renderer : {"auto", "egl", "tiny"}
-        ``"auto"`` loads the EGL plugin when it is available and falls back to
-        TinyRenderer; ``"egl"`` raises if the plugin does not load.
+        ``"auto"`` loads the EGL plugin when it is available and no other client
+        of this process holds it, and falls back to TinyRenderer; ``"egl"`` raises
+        if the plugin does not load or another client holds it.
 
     Returns
     -------
@@ -108,6 +114,15 @@ def connect(renderer: str = "auto") -> BulletClient:
     with _quiet_stdout():
         cid = p.connect(p.DIRECT)
     plugin = -1
+    if _EGL_CLIENTS and renderer != "tiny":
+        if renderer == "egl":
+            p.disconnect(cid)
+            raise RuntimeError(
+                "another pybullet client of this process holds the EGL renderer; close it "
+                "first or use renderer='tiny'"
+            )
+        logger.info("another client holds the EGL renderer; this one uses TinyRenderer")
+        renderer = "tiny"
     if renderer in ("auto", "egl"):
         loader = pkgutil.get_loader("eglRenderer")
         if loader is not None:
@@ -120,6 +135,8 @@ def connect(renderer: str = "auto") -> BulletClient:
                 p.disconnect(cid)
                 raise RuntimeError("the pybullet EGL renderer plugin could not be loaded")
             logger.info("EGL renderer plugin not available; using TinyRenderer")
+    if plugin >= 0:
+        _EGL_CLIENTS.add(cid)
     return BulletClient(id=cid, egl=plugin >= 0, _plugin=plugin)
 
 

@@ -102,8 +102,9 @@ def generate_tasks(
     Returns
     -------
     list of Task
-        Each object at a uniform random position in the pick area, on a random
-        resting face, with a uniform random yaw.
+        Each object on a random resting face with a uniform random yaw, at a
+        uniform random position in the pick area such that its footprint stays
+        within ``layout.object_margin`` of the pick area (clear of the bin).
     """
     layout = layout or SceneLayout()
     assets = dict(assets or {})
@@ -120,23 +121,42 @@ def generate_tasks(
     names = [name for name, n in counts.items() for _ in range(int(n))]
     if shuffle:
         names = [names[i] for i in rng.permutation(len(names))]
-    area = layout.pick_area
     tasks = []
     for i, name in enumerate(names):
-        n_faces = len(assets[name].resting_rotations)
-        tasks.append(
-            Task(
-                index=i,
-                object_name=name,
-                face=int(rng.integers(n_faces)),
-                yaw=float(rng.uniform(-np.pi, np.pi)),
-                xy=(
-                    float(rng.uniform(area.x_min, area.x_max)),
-                    float(rng.uniform(area.y_min, area.y_max)),
-                ),
-            )
-        )
+        asset = assets[name]
+        face = int(rng.integers(len(asset.resting_rotations)))
+        yaw = float(rng.uniform(-np.pi, np.pi))
+        xy = _sample_position(asset, face, yaw, layout, rng)
+        tasks.append(Task(index=i, object_name=name, face=face, yaw=yaw, xy=xy))
     return tasks
+
+
+def _sample_position(
+    asset: ObjectAsset,
+    face: int,
+    yaw: float,
+    layout: SceneLayout,
+    rng: np.random.Generator,
+    tries: int = 100,
+) -> tuple[float, float]:
+    """A uniform position in the pick area whose footprint stays in the objects' area."""
+    area = layout.pick_area
+    allowed = area.grown(layout.object_margin)
+    T = asset.resting_pose(face, yaw, np.zeros(2))
+    footprint = asset.mesh.vertices @ T[:2, :3].T  # xy of the vertices around the centre
+    lo, hi = footprint.min(axis=0), footprint.max(axis=0)
+    for _ in range(tries):
+        xy = np.array([rng.uniform(area.x_min, area.x_max), rng.uniform(area.y_min, area.y_max)])
+        if (
+            xy[0] + lo[0] >= allowed.x_min
+            and xy[0] + hi[0] <= allowed.x_max
+            and xy[1] + lo[1] >= allowed.y_min
+            and xy[1] + hi[1] <= allowed.y_max
+        ):
+            return float(xy[0]), float(xy[1])
+    raise ValueError(
+        f"{asset.name} on face {face} does not fit in the objects' area {allowed} of the layout"
+    )
 
 
 def paper_protocol(seed: int = 0, layout: SceneLayout | None = None) -> list[Task]:

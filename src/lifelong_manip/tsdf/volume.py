@@ -349,7 +349,8 @@ class TSDFVolume:
         mask : (H, W) bool, optional
             True on object pixels. Valid pixels outside the mask (table, arm,
             other bodies) only carve free space in front of them. ``None``: every
-            valid pixel is an object pixel.
+            valid pixel is an object pixel. An empty mask is allowed (the object
+            out of view): it only carves, and logs a warning.
         rgb : (H, W, 3) uint8, optional
             Colour, fused near the surface.
 
@@ -373,6 +374,8 @@ class TSDFVolume:
             if mask.shape != depth.shape:
                 raise ValueError(f"mask must have shape {depth.shape}, got {mask.shape}")
             mask = mask.astype(bool)
+            if not mask.any():
+                logger.warning("integrate: the object mask is empty; only free space is carved")
         use_color = rgb is not None
         if use_color:
             rgb = np.ascontiguousarray(rgb, dtype=np.uint8)
