@@ -166,7 +166,7 @@ class SceneTSDF:
 
     # --------------------------------------------------------------- lookups
     def tsdf_at(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Trilinear TSDF values at world points.
+        """Trilinear TSDF values at world points (vectorised numpy).
 
         Parameters
         ----------
@@ -178,8 +178,9 @@ class SceneTSDF:
         values : (n,) float64
             Interpolated signed distance, metres; ``NaN`` where not observed.
         observed : (n,) bool
-            The point lies inside :attr:`bounds` and all 8 voxels around it
-            (clamped at the border) have a non-zero weight.
+            The point lies inside :attr:`bounds` and the observed voxels among the
+            8 around it (clamped at the border) carry at least half of its
+            trilinear weight; the value interpolates those voxels only.
         """
         points = check_points(points, "points")
         vol = self.volume
@@ -191,14 +192,19 @@ class SceneTSDF:
         frac = grid - base
         upper = np.minimum(base + 1, n_cells - 1)
 
+        # Interpolate over the observed corners only: a few scattered unobserved
+        # voxels (depth dropouts) must not turn the free air around them unknown.
         value = np.zeros(len(grid))
-        seen = np.ones(len(grid), dtype=bool)
+        seen_weight = np.zeros(len(grid))
         for corner in range(8):
             pick = [(corner >> axis) & 1 for axis in range(3)]
             idx = tuple(np.where(pick[a], upper[:, a], base[:, a]) for a in range(3))
             w = np.prod([frac[:, a] if pick[a] else 1.0 - frac[:, a] for a in range(3)], axis=0)
+            w = w * (vol.weight[idx] > 0)
             value += w * vol.tsdf[idx]
-            seen &= vol.weight[idx] > 0
+            seen_weight += w
+        seen = seen_weight >= 0.5
+        value[seen] /= seen_weight[seen]
 
         values = np.full(len(points), np.nan)
         observed = np.zeros(len(points), dtype=bool)
@@ -210,7 +216,7 @@ class SceneTSDF:
         """Whether world points lie in observed free space.
 
         A point is free when it is observed (see :meth:`tsdf_at`: inside the
-        bounds, all 8 surrounding voxels seen) and its trilinear TSDF value is
+        bounds, mostly surrounded by observed voxels) and its TSDF value is
         more than ``margin`` in front of the surface. Points outside the bounds
         or in never-observed voxels are unknown, hence not free.
 

@@ -1,0 +1,20 @@
+"""Pose estimation of (partial) object models: the paper's particle filter (Algorithm 1)."""
+
+from .config import ParticleFilterConfig
+from .metrics import add_distance, add_s_distance, pose_errors
+from .particle_filter import ParticleFilter, PoseResult, as_splat_model, rendered_points
+from .scoring import count_inliers, roi_of_mask, systematic_resample
+
+__all__ = [
+    "ParticleFilter",
+    "add_distance",
+    "add_s_distance",
+    "pose_errors",
+    "ParticleFilterConfig",
+    "PoseResult",
+    "as_splat_model",
+    "count_inliers",
+    "rendered_points",
+    "roi_of_mask",
+    "systematic_resample",
+]

@@ -1,0 +1,80 @@
+"""Parameters of the particle filter, with the paper's defaults in one place."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["ParticleFilterConfig"]
+
+
+@dataclass(frozen=True)
+class ParticleFilterConfig:
+    """Parameters of Algorithm 1 ("6DoF Pose Estimation").
+
+    Attributes
+    ----------
+    n_particles : int
+        M, the number of pose hypotheses (paper: 625).
+    n_iterations : int
+        K, the number of diffuse-render-weigh-resample rounds.
+    inlier_threshold : float
+        d_thres: a rendered pixel is an inlier when it is within this depth of the
+        observed object pixel (paper: 1 cm).
+    roi_margin : float
+        Growth of the RoI box on every side, as a fraction of its size (paper: 30 %).
+    beta_free, beta_collide : float
+        Rejection ratios beta1, beta2 (paper: 0.95): a hypothesis is rejected when
+        at least this fraction of its rendered points lies in observed free space,
+        or below the table.
+    elite_fraction : float
+        The best particles kept as they are at each resampling (the authors' tool
+        keeps 10 %); the rest are drawn in proportion to their weight.
+    trans_sigma : (float, float)
+        Standard deviation (m) of the translation diffusion at the first and the
+        last iteration; it narrows geometrically in between.
+    rot_sigma : (float, float)
+        Same for the rotation (rad, per axis of the rotation vector).
+    init_offset : float
+        Standard deviation (m) of the initial translation around the RoI's centroid.
+    scene_voxel : float
+        Voxel size (m) of the scene TSDF built for the rejection tests.
+    free_margin : float
+        A rendered point counts as "in free space" when the scene TSDF there is
+        more than this (m) in front of the observed surface.
+    """
+
+    n_particles: int = 625
+    n_iterations: int = 40
+    inlier_threshold: float = 0.01
+    roi_margin: float = 0.3
+    beta_free: float = 0.95
+    beta_collide: float = 0.95
+    elite_fraction: float = 0.1
+    trans_sigma: tuple[float, float] = (0.02, 0.002)
+    rot_sigma: tuple[float, float] = (float(np.deg2rad(25.0)), float(np.deg2rad(1.5)))
+    init_offset: float = 0.01
+    scene_voxel: float = 0.005
+    free_margin: float = 0.01
+
+    def __post_init__(self) -> None:
+        if self.n_particles < 2:
+            raise ValueError(f"n_particles must be >= 2, got {self.n_particles}")
+        if self.n_iterations < 1:
+            raise ValueError(f"n_iterations must be >= 1, got {self.n_iterations}")
+        if self.inlier_threshold <= 0:
+            raise ValueError(f"inlier_threshold must be positive, got {self.inlier_threshold}")
+        if not 0.0 <= self.elite_fraction < 1.0:
+            raise ValueError(f"elite_fraction must be in [0, 1), got {self.elite_fraction}")
+        for name in ("beta_free", "beta_collide"):
+            value = getattr(self, name)
+            if not 0.0 < value <= 1.0:
+                raise ValueError(f"{name} must be in (0, 1], got {value}")
+
+    def sigmas(self, iteration: int) -> tuple[float, float]:
+        """Translation and rotation diffusion at ``iteration`` (0-based)."""
+        f = iteration / max(self.n_iterations - 1, 1)
+        t0, t1 = self.trans_sigma
+        r0, r1 = self.rot_sigma
+        return float(t0 * (t1 / t0) ** f), float(r0 * (r1 / r0) ** f)

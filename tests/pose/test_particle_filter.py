@@ -1,0 +1,134 @@
+import numpy as np
+import pytest
+
+from lifelong_manip.perception import find_table, segment_object
+from lifelong_manip.pose import (
+    ParticleFilter,
+    ParticleFilterConfig,
+    add_distance,
+    add_s_distance,
+    count_inliers,
+    pose_errors,
+    roi_of_mask,
+    systematic_resample,
+)
+from lifelong_manip.sim.tasks import Task
+from lifelong_manip.sim.world import SimWorld
+from lifelong_manip.tsdf.scene import SceneTSDF
+
+FAST = ParticleFilterConfig(n_particles=300, n_iterations=30)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    """A bleach bottle standing on the table, one noisy frame, its mask and the truth."""
+    with SimWorld(with_robot=False) as world:
+        body = world.setup_task(Task(0, "bleach_cleanser", 0, 1.0, (0.45, 0.02)))
+        frame = world.capture(np.random.default_rng(0))
+        table = find_table(frame, np.random.default_rng(0))
+        mask = segment_object(frame, table, workspace=world.layout.workspace())
+        model = world.judge.object_mesh(body, frame="object")  # a full model, for the test
+        truth = world.judge.object_pose(body)
+    return frame, mask, table, model, truth
+
+
+def test_registration_recovers_the_pose(scene):
+    frame, mask, table, model, truth = scene
+    result = ParticleFilter(FAST).estimate(model, frame, mask, table, np.random.default_rng(1))
+    assert result.accepted, result.reason
+    # The procedural bottle is symmetric under a half turn about its axis, which depth
+    # alone cannot tell apart: score with ADD-S (and the translation).
+    t_err, _ = pose_errors(result.T_world_obj, truth)
+    assert t_err < 0.01
+    assert add_s_distance(model.sample(3000, seed=0), result.T_world_obj, truth) < 0.01
+    assert result.inlier_ratio > 0.8
+    assert result.beta_free < 0.2 and result.beta_collide < 0.2
+    np.testing.assert_allclose(frame.camera.T_world_cam @ result.T_cam_obj, result.T_world_obj)
+
+
+def test_same_seed_same_result(scene):
+    frame, mask, table, model, _ = scene
+    cfg = ParticleFilterConfig(n_particles=100, n_iterations=5)
+    a = ParticleFilter(cfg).estimate(model, frame, mask, table, np.random.default_rng(3))
+    b = ParticleFilter(cfg).estimate(model, frame, mask, table, np.random.default_rng(3))
+    assert a.weight == b.weight
+    np.testing.assert_array_equal(a.T_cam_obj, b.T_cam_obj)
+
+
+def test_rejection_fires_in_free_space_and_under_the_table(scene):
+    frame, mask, table, model, truth = scene
+    pf = ParticleFilter(FAST)
+    c = truth[:3, 3]
+    scene_tsdf = SceneTSDF.from_frame(frame, bounds_world=np.stack([c - 0.5, c + 0.5]))
+    T_cam_true = frame.camera.T_cam_world @ truth
+    free, below = pf.rejection_ratios(model, T_cam_true, frame, table, scene_tsdf)
+    assert free < 0.2 and below < 0.05
+    # In the air between the camera and the table, which the camera sees through it.
+    toward = truth.copy()
+    toward[:3, 3] += [-0.12, 0.0, 0.12]
+    free, _ = pf.rejection_ratios(
+        model, frame.camera.T_cam_world @ toward, frame, table, scene_tsdf
+    )
+    assert free > pf.config.beta_free
+    # Sunk 30 cm into the table.
+    sunk = truth.copy()
+    sunk[2, 3] -= 0.3
+    _, below = pf.rejection_ratios(model, frame.camera.T_cam_world @ sunk, frame, table, scene_tsdf)
+    assert below > pf.config.beta_collide
+
+
+def test_wrong_model_is_not_a_good_fit(scene):
+    frame, mask, table, _, _ = scene
+    import trimesh
+
+    # A small cube cannot explain the bottle's pixels.
+    cube = trimesh.creation.box((0.03, 0.03, 0.03))
+    result = ParticleFilter(FAST).estimate(cube, frame, mask, table, np.random.default_rng(1))
+    assert result.inlier_ratio < 0.3
+
+
+def test_bad_input_gives_reasons(scene):
+    frame, mask, table, model, _ = scene
+    pf = ParticleFilter(FAST)
+    tiny = np.zeros_like(mask)
+    tiny[np.nonzero(mask)[0][0], np.nonzero(mask)[1][0]] = True
+    result = pf.estimate(model, frame, tiny, table, np.random.default_rng(0))
+    assert not result.accepted and "pixels with valid depth" in result.reason
+    with pytest.raises(ValueError, match=r"mask must have shape \(480, 640\)"):
+        pf.estimate(model, frame, mask[:10], table, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="n_particles must be >= 2"):
+        ParticleFilterConfig(n_particles=1)
+
+
+def test_pose_metrics():
+    rng = np.random.default_rng(0)
+    points = rng.normal(size=(500, 3))
+    T = np.eye(4)
+    shifted = T.copy()
+    shifted[0, 3] = 0.01
+    assert abs(add_distance(points, shifted, T) - 0.01) < 1e-12
+    flip = np.diag([-1.0, -1.0, 1.0, 1.0])  # a half turn about z
+    sym = np.concatenate([points, points * [-1, -1, 1]])  # a shape with that symmetry
+    assert add_s_distance(sym, flip, T) < 1e-9 < add_distance(sym, flip, T)
+    t_err, r_err = pose_errors(flip, T)
+    assert t_err == 0 and abs(r_err - 180) < 1e-9
+
+
+def test_scoring_helpers():
+    rendered = np.zeros((3, 4, 5), np.float32)
+    observed = np.zeros((4, 5), np.float32)
+    observed[1:3, 1:4] = 0.7
+    rendered[0, 1:3, 1:4] = 0.705  # all six inliers
+    rendered[1, 1:3, 1:4] = 0.75  # drawn, but 5 cm off
+    rendered[2, 0, 0] = 0.7  # drawn where nothing was observed
+    inliers, drawn = count_inliers(rendered, observed, 0.01)
+    assert inliers.tolist() == [6, 0, 0] and drawn.tolist() == [6, 6, 1]
+    rng = np.random.default_rng(0)
+    idx = systematic_resample(np.array([0.0, 3.0, 1.0]), 400, rng)
+    assert 0 not in idx and abs(np.mean(idx == 1) - 0.75) < 0.01
+    assert len(systematic_resample(np.zeros(4), 10, rng)) == 10
+    mask = np.zeros((100, 100), bool)
+    mask[40:60, 20:30] = True
+    assert roi_of_mask(mask, 0.3, mask.shape) == (17, 34, 16, 32)
+    with pytest.raises(ValueError, match="mask is empty"):
+        roi_of_mask(np.zeros((4, 4), bool), 0.3, (4, 4))
