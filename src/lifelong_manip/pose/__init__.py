@@ -4,6 +4,7 @@ from .config import ParticleFilterConfig
 from .metrics import add_distance, add_s_distance, pose_errors
 from .particle_filter import ParticleFilter, PoseResult, as_splat_model, rendered_points
 from .scoring import count_inliers, roi_of_mask, systematic_resample
+from .tracker import Tracker, TrackerConfig, TrackResult
 
 __all__ = [
     "ParticleFilter",
@@ -12,6 +13,9 @@ __all__ = [
     "pose_errors",
     "ParticleFilterConfig",
     "PoseResult",
+    "TrackResult",
+    "Tracker",
+    "TrackerConfig",
     "as_splat_model",
     "count_inliers",
     "rendered_points",

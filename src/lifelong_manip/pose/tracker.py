@@ -1,0 +1,199 @@
+"""Simultaneous tracking and reconstruction of an object in the gripper (paper, Sec. "Tracking").
+
+The particle filter of Algorithm 1 with the paper's four changes:
+
+1. the transition is the end effector's motion between frames, from forward
+   kinematics: ``u_t = E_t E_{t-1}^-1`` applied to every particle (world frame),
+   then a small diffusion;
+2. one iteration per new frame;
+3. the RoI is the box of the model rendered at the predicted pose
+   ``u_t x_{t-1}``, grown by 30 %;
+4. no rejection tests.
+
+After each step the frame is integrated into the object's TSDF at the tracked
+pose. Object pixels are those inside the model's volume at that pose; the
+robot's pixels (from its own model) are excluded, and the other valid pixels
+only carve free space.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry.frame import RGBDFrame
+from ..geometry.se3 import invert_transform, make_transform, se3_exp
+from ..tsdf.render import SplatModel, render_depth
+from ..tsdf.volume import TSDFVolume
+from .config import ParticleFilterConfig
+from .scoring import count_inliers, roi_of_mask, systematic_resample
+
+__all__ = ["TrackResult", "Tracker", "TrackerConfig"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Parameters of the tracker.
+
+    Attributes
+    ----------
+    n_particles : int
+        Particles per frame (PoseRBPF tracks with 100; the paper uses Alg. 1's 625).
+    trans_sigma, rot_sigma : float
+        Diffusion per frame (m, rad) after the end-effector transition.
+    inlier_threshold, roi_margin : float
+        As in :class:`ParticleFilterConfig`.
+    integrate : bool
+        Fuse each frame into the model at the tracked pose.
+    refresh_every : int
+        Rebuild the splat model from the growing TSDF every this many frames.
+    """
+
+    n_particles: int = 200
+    trans_sigma: float = 0.003
+    rot_sigma: float = float(np.deg2rad(1.5))
+    inlier_threshold: float = ParticleFilterConfig.inlier_threshold
+    roi_margin: float = ParticleFilterConfig.roi_margin
+    integrate: bool = True
+    refresh_every: int = 10
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """One tracking step: the pose estimate and how well it explains the frame."""
+
+    T_world_obj: np.ndarray
+    weight: int
+    inlier_ratio: float
+    roi: tuple[int, int, int, int]
+    seconds: float
+
+
+class Tracker:
+    """Tracks an object model through frames while fusing them into it.
+
+    Parameters
+    ----------
+    volume : TSDFVolume
+        The object's model (updated in place when ``config.integrate``).
+    T_world_obj : (4, 4) float
+        The object's pose at the first frame (e.g. from registration).
+    rng : numpy.random.Generator
+    config : TrackerConfig, optional
+    """
+
+    def __init__(
+        self,
+        volume: TSDFVolume,
+        T_world_obj: np.ndarray,
+        rng: np.random.Generator,
+        config: TrackerConfig | None = None,
+    ) -> None:
+        T = np.asarray(T_world_obj, dtype=np.float64)
+        if T.shape != (4, 4):
+            raise ValueError(f"T_world_obj must have shape (4, 4), got {T.shape}")
+        self.volume = volume
+        self.config = config or TrackerConfig()
+        self.rng = rng
+        self.T_world_obj = T.copy()
+        self.particles = np.repeat(T[None], self.config.n_particles, axis=0)
+        self._frames = 0
+        self._model = SplatModel.from_volume(volume)
+
+    def step(
+        self,
+        frame: RGBDFrame,
+        T_world_ee_prev: np.ndarray,
+        T_world_ee: np.ndarray,
+        exclude: np.ndarray | None = None,
+    ) -> TrackResult:
+        """Track one frame and fuse it into the model.
+
+        Parameters
+        ----------
+        frame : RGBDFrame
+        T_world_ee_prev, T_world_ee : (4, 4) float
+            End-effector poses at the previous and this frame (forward kinematics
+            of the joint states).
+        exclude : (H, W) bool, optional
+            The robot's pixels (arm and gripper, from its own model).
+
+        Returns
+        -------
+        TrackResult
+        """
+        t0 = time.perf_counter()
+        cfg = self.config
+        camera = frame.camera
+        u = np.asarray(T_world_ee, float) @ invert_transform(np.asarray(T_world_ee_prev, float))
+        predicted = u @ self.T_world_obj
+        n = len(self.particles)
+        xi = np.concatenate(
+            [
+                self.rng.normal(0, cfg.trans_sigma, (n, 3)),
+                self.rng.normal(0, cfg.rot_sigma, (n, 3)),
+            ],
+            axis=1,
+        )
+        xi[0] = 0.0  # keep the plain prediction among the hypotheses
+        # Move with the hand, then diffuse about the model's centre in the object frame.
+        centre = make_transform(np.eye(3), self._model.points.mean(axis=0).astype(np.float64))
+        particles = u @ self.particles @ centre @ se3_exp(xi) @ invert_transform(centre)
+
+        T_cam_world = camera.T_cam_world
+        full = (0, 0, camera.width, camera.height)
+        silhouette = render_depth(self._model, T_cam_world @ predicted, camera, full)[0] > 0
+        if not silhouette.any():
+            raise ValueError("the predicted pose puts the model out of the camera's view")
+        roi = roi_of_mask(silhouette, cfg.roi_margin, camera.shape)
+        x0, y0, w, h = roi
+        observed = frame.depth.copy()
+        if exclude is not None:
+            exclude = np.asarray(exclude, dtype=bool)
+            if exclude.shape != frame.depth.shape:
+                raise ValueError(
+                    f"exclude must have shape {frame.depth.shape}, got {exclude.shape}"
+                )
+            observed[exclude] = 0.0
+        observed = np.ascontiguousarray(observed[y0 : y0 + h, x0 : x0 + w], dtype=np.float32)
+        rendered = render_depth(self._model, T_cam_world @ particles, camera, roi)
+        weights, _ = count_inliers(rendered, observed, cfg.inlier_threshold)
+        best = int(np.argmax(weights))
+        self.T_world_obj = particles[best].copy()
+        self.particles = particles[systematic_resample(weights, n, self.rng)]
+        self.particles[0] = self.T_world_obj
+
+        if cfg.integrate:
+            self._integrate(frame, exclude)
+        self._frames += 1
+        if cfg.integrate and self._frames % cfg.refresh_every == 0:
+            self._model = SplatModel.from_volume(self.volume)
+        n_obs = max(int(np.count_nonzero(observed)), 1)
+        return TrackResult(
+            self.T_world_obj.copy(),
+            int(weights[best]),
+            float(weights[best]) / n_obs,
+            roi,
+            time.perf_counter() - t0,
+        )
+
+    def _integrate(self, frame: RGBDFrame, exclude: np.ndarray | None) -> None:
+        """Fuse the frame at the tracked pose; object pixels are those inside the volume."""
+        camera = frame.camera
+        T_cam_obj = camera.T_cam_world @ self.T_world_obj
+        points = camera.backproject(frame.depth)  # camera frame, NaN where invalid
+        T_obj_cam = invert_transform(T_cam_obj)
+        local = points @ T_obj_cam[:3, :3].T + T_obj_cam[:3, 3]
+        lo, hi = self.volume.bounds
+        with np.errstate(invalid="ignore"):
+            mask = np.all((local >= lo) & (local <= hi), axis=-1)
+        depth = frame.depth
+        if exclude is not None:
+            depth = np.where(exclude, 0.0, depth).astype(np.float32)
+            mask &= ~exclude
+        self.volume.integrate(depth, camera, T_cam_obj, mask=mask, rgb=frame.rgb)

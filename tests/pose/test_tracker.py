@@ -1,0 +1,70 @@
+import numpy as np
+import pytest
+
+from lifelong_manip.geometry.se3 import make_transform, rotation_about_axis
+from lifelong_manip.pose import Tracker, TrackerConfig, pose_errors
+from lifelong_manip.sim.objects import builtin_object, set_object_pose
+from lifelong_manip.sim.tasks import Task
+from lifelong_manip.sim.world import SimWorld
+from lifelong_manip.tsdf import TSDFConfig, TSDFVolume
+
+
+def _box_model(extents, voxel=0.002):
+    """An analytic TSDF of a centred box (the sugar box's true shape)."""
+    half = np.asarray(extents) / 2
+    vol = TSDFVolume.from_bounds(-half - 0.02, half + 0.02, TSDFConfig(voxel_size=voxel))
+    idx = np.indices(vol.shape).reshape(3, -1).T
+    p = vol.voxel_centers(idx)
+    q = np.abs(p) - half
+    sdf = np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
+    vol.tsdf[:] = np.clip(sdf, -vol.truncation, vol.truncation).reshape(vol.shape)
+    vol.weight[:] = 1.0
+    return vol
+
+
+@pytest.mark.parametrize("drift", [True])
+def test_tracker_follows_a_scripted_in_hand_motion(drift):
+    asset = builtin_object("sugar_box")
+    rng = np.random.default_rng(0)
+    with SimWorld(with_robot=False) as world:
+        body = world.setup_task(Task(0, "sugar_box", 0, 0.0, (0.45, 0.0)), settle=False)
+        start = make_transform(np.eye(3), np.array([0.40, 0.0, 0.25]))
+        poses = [start]
+        for k in range(1, 16):  # lift a little and turn 8 degrees per frame about z
+            R = rotation_about_axis(np.array([0.0, 0.0, 1.0]), np.deg2rad(8.0 * k))
+            poses.append(make_transform(R, start[:3, 3] + [0.0, 0.0, 0.003 * k]))
+        # The "end effector" is rigidly attached; its FK has a small error every frame.
+        ee = [poses[0]]
+        for k in range(1, len(poses)):
+            step = poses[k] @ np.linalg.inv(poses[k - 1])
+            noise = make_transform(
+                rotation_about_axis(np.array([1.0, 0, 0]), np.deg2rad(1.0)),
+                np.array([0.002, -0.002, 0.0]),
+            )
+            ee.append(step @ ee[-1] @ noise)  # the error is in the hand frame
+        tracker = Tracker(
+            _box_model(asset.mesh.extents), poses[0], rng, TrackerConfig(n_particles=150)
+        )
+        errors, open_loop = [], []
+        for k in range(1, len(poses)):
+            set_object_pose(body, poses[k], world.client.id)
+            frame = world.capture(rng)
+            result = tracker.step(frame, ee[k - 1], ee[k])
+            errors.append(pose_errors(result.T_world_obj, poses[k]))
+            open_loop.append(pose_errors(ee[k] @ np.linalg.inv(ee[0]) @ poses[0], poses[k]))
+    t_err = np.array([e[0] for e in errors])
+    r_err = np.array([e[1] for e in errors])
+    open_t = np.array([e[0] for e in open_loop])
+    open_r = np.array([e[1] for e in open_loop])
+    assert open_t[-1] > 0.02  # dead reckoning on the arm's kinematics drifts away
+    assert t_err.mean() < 0.005 and t_err.max() < 0.01
+    # Depth pins the rotation less well than the position: the tracker bounds it
+    # (the issue's 3 degree goal is not met yet, see the benchmark).
+    assert r_err.mean() < 0.7 * open_r.mean() and r_err.max() < 0.8 * open_r.max()
+    assert tracker.volume.weight.max() > 1  # the frames were fused into the model
+
+
+def test_tracker_bad_input():
+    vol = _box_model((0.05, 0.05, 0.05))
+    with pytest.raises(ValueError, match=r"T_world_obj must have shape \(4, 4\)"):
+        Tracker(vol, np.eye(3), np.random.default_rng(0))
