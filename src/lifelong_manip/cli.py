@@ -8,6 +8,9 @@ scene
 fuse
     Fuse a recorded RGB-D sequence (7-Scenes / 3DMatch layout) into one TSDF
     volume and write its mesh.
+register
+    Register a model (saved TSDF or mesh) on one RGB-D frame with the particle
+    filter; print ``T_cam_obj`` and write an overlay.
 """
 
 from __future__ import annotations
@@ -82,6 +85,48 @@ def _cmd_fuse(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_register(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    import cv2
+    import numpy as np
+
+    from .fileio import atomic_write_bytes
+    from .pose import ParticleFilterConfig
+    from .pose.register import load_model, overlay_image, read_frame, register_frame
+
+    model = load_model(args.model)
+    frame = read_frame(args.rgb, args.depth, args.depth_scale, _parse_intrinsics(args.intrinsics))
+    mask = None
+    if args.mask is not None:
+        raw = cv2.imread(str(args.mask), cv2.IMREAD_GRAYSCALE)
+        if raw is None:
+            raise FileNotFoundError(f"cannot read the mask {args.mask}")
+        if raw.shape != frame.depth.shape:
+            raise ValueError(
+                f"mask {args.mask} has shape {raw.shape}, expected {frame.depth.shape}"
+            )
+        mask = raw > 0
+    config = ParticleFilterConfig(n_particles=args.particles)
+    if args.iterations is not None:
+        config = dataclasses.replace(config, n_iterations=args.iterations)
+    result, mask = register_frame(model, frame, np.random.default_rng(args.seed), mask, config)
+    if result.accepted:
+        print("T_cam_obj =")
+        print(np.array2string(result.T_cam_obj, precision=5, suppress_small=True))
+    else:
+        print(f"no registration: {result.reason}")
+    print(
+        f"inlier ratio {result.inlier_ratio:.3f}, {result.beta_free:.3f} of the model in free "
+        f"space, {result.beta_collide:.3f} below the table, {result.seconds:.2f} s"
+    )
+    if args.out:
+        ok, png = cv2.imencode(".png", overlay_image(frame, model, result.T_cam_obj, mask))
+        atomic_write_bytes(Path(args.out), png.tobytes())
+        print(f"wrote overlay to {args.out}")
+    return 0 if result.accepted else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     parser = argparse.ArgumentParser(
@@ -125,6 +170,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     fuse.add_argument("--out", required=True, help="mesh file to write (.ply, .obj or .stl)")
     fuse.set_defaults(func=_cmd_fuse)
+
+    reg = sub.add_parser("register", help="register a model on one RGB-D frame")
+    reg.add_argument("--model", required=True, help="saved TSDF volume or mesh (PLY/OBJ/STL)")
+    reg.add_argument("--rgb", required=True, help="colour image")
+    reg.add_argument("--depth", required=True, help="16-bit depth image")
+    reg.add_argument(
+        "--depth-scale",
+        type=float,
+        default=1000.0,
+        help="depth units per metre (1000 = mm; the scene command writes 4000)",
+    )
+    reg.add_argument("--intrinsics", required=True, metavar="FX,FY,CX,CY")
+    reg.add_argument("--mask", default=None, help="object mask image (nonzero = object)")
+    reg.add_argument("--out", default=None, help="overlay PNG to write")
+    reg.add_argument("--particles", type=int, default=625, help="M (default 625)")
+    reg.add_argument(
+        "--iterations", type=int, default=None, help="K iterations (default: the library's)"
+    )
+    reg.add_argument("--seed", type=int, default=0)
+    reg.set_defaults(func=_cmd_register)
     return parser
 
 

@@ -104,6 +104,7 @@ def segment_object(
     exclude: np.ndarray | None = None,
     workspace: tuple[np.ndarray, np.ndarray] | None = None,
     config: SegmentationConfig | None = None,
+    prefer: str = "largest",
 ) -> np.ndarray:
     """The pixels of the single object on the table, ``(H, W) bool``.
 
@@ -119,11 +120,15 @@ def segment_object(
         World box (min, max) the object stands in; points outside it are
         ignored (e.g. the target bin, the robot's base).
     config : SegmentationConfig, optional
+    prefer : {"largest", "central"}
+        Which blob of at least ``config.min_pixels`` pixels is the object: the
+        largest, or the one whose centroid is nearest the image centre (when other
+        things, such as a bin, stand on the table and no workspace is known).
 
     Returns
     -------
     (H, W) bool
-        The largest connected blob of above-table pixels.
+        The chosen connected blob of above-table pixels.
 
     Raises
     ------
@@ -149,16 +154,24 @@ def segment_object(
     if config.open_px > 0:
         k = 2 * config.open_px + 1
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((k, k), np.uint8))
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    n, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n <= 1:
         raise ValueError("no object found: no pixel stands above the table in the workspace")
+    if prefer not in ("largest", "central"):
+        raise ValueError(f"prefer must be 'largest' or 'central', got {prefer!r}")
     sizes = stats[1:, cv2.CC_STAT_AREA]
-    best = int(np.argmax(sizes)) + 1
-    if sizes[best - 1] < config.min_pixels:
+    if sizes.max() < config.min_pixels:
         raise ValueError(
-            f"no object found: the largest blob above the table has {sizes[best - 1]} pixels, "
+            f"no object found: the largest blob above the table has {sizes.max()} pixels, "
             f"fewer than {config.min_pixels}"
         )
+    if prefer == "largest":
+        best = int(np.argmax(sizes)) + 1
+    else:
+        h, w = mask.shape
+        d = np.linalg.norm(centroids[1:] - [(w - 1) / 2, (h - 1) / 2], axis=1)
+        d[sizes < config.min_pixels] = np.inf
+        best = int(np.argmin(d)) + 1
     logger.debug("object blob of %d pixels (%d blobs)", sizes[best - 1], n - 1)
     return labels == best
 

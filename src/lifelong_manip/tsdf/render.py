@@ -6,11 +6,11 @@ interest (RoI) for ``P`` poses ``T_cam_obj``:
 
 :func:`render_depth` (fast path, numba)
     Z-buffered splatting of a :class:`SplatModel`, the model's surface points
-    downsampled to a spacing of a few millimetres. Every front-facing point
-    covers a small square of pixels sized from its depth and its local point
-    spacing, with the depth across the square taken from the point's tangent
-    plane; the nearest depth wins. Parallel over poses, each pose writing only its
-    own image; this is what the particle filter calls.
+    downsampled to a spacing of a few millimetres. Every front-facing point is a
+    small disc (a surfel); it covers the pixel rectangle that bounds the disc's
+    image, with the depth across it taken from the disc's plane; the nearest
+    depth wins. Parallel over poses, each pose writing only its own image; this
+    is what the particle filter calls.
 :func:`raycast_depth` (reference path, numba)
     Ray marching through the TSDF itself with trilinear interpolation, the first
     ``+`` to ``-`` zero crossing between observed voxels. Slow but exact up to
@@ -28,11 +28,13 @@ the image at all raises ``ValueError``.
 
 Cost of the fast path
 ---------------------
-Per pose, every model point costs a back-face test, every front-facing point a
-projection (one division), and every covered pixel a read-min-write of the
-z-buffer. Points are kept few (:data:`DEFAULT_SPACING`) and each splat is sized
-to tile the surface with little overlap, so that the work is dominated by the
-roughly one to two z-buffer updates per covered pixel and by writing the output.
+Per call, points that face away from every pose's camera are dropped. Per pose,
+every remaining point costs a back-face test, every front-facing point a
+projection (one division) and a few dozen flops to size and place its splat, and
+every covered pixel a read-min-write of the z-buffer; then the ``h x w`` image
+is written out. The splats are grouped by width, so that the rasteriser's loops
+are unrolled and its branches predictable. The point count (set by the spacing)
+and the z-buffer updates per covered pixel (about two) dominate.
 """
 
 from __future__ import annotations
@@ -70,25 +72,27 @@ DEFAULT_SPACING = 0.003
 """Target point spacing of a :class:`SplatModel` built from a volume, metres.
 
 An object about 0.7 m from a camera with ``fx`` near 460 px sees 1.5 mm per
-pixel, so 3 mm (three 1 mm voxels) is about two pixels and a splat covers 2 x 2
-pixels there. A 20 cm box (0.11 m² of surface) then keeps about 12k points, half
-of which face any camera. Finer spacing costs time roughly in proportion to the
-number of points and adds little to a depth likelihood at that distance; coarser
-spacing is faster but widens the silhouette by up to half a splat.
+pixel, so 3 mm (three 1 mm voxels) is two pixels and a splat seen face on covers
+3 x 3 pixels there (its disc has a radius of 0.71 spacings). A 20 cm box
+(0.11 m² of surface) keeps about 12k points, half of which face any camera.
+Finer spacing costs time roughly in proportion to the number of points and adds
+little to a depth likelihood at that distance; coarser spacing is faster (4 mm:
+about 7k points) but widens the silhouette, by up to a disc radius.
 """
 
 MAX_SPLAT_PIXELS = 16
 """Largest splat side in pixels, so that a pose very close to the camera stays cheap
 (closer than about 0.1 m at the default spacing such splats can leave gaps)."""
 
-_NEIGHBOUR_RANK = 4  # splat radius from the distance to the 4th nearest neighbour ...
-_COVER = 0.6  # ... times this (0.5 tiles a grid seen square-on, 0.71 covers it at any angle)
+_NEIGHBOUR_RANK = 4  # a splat's radius is the distance to its 4th nearest neighbour ...
+_COVER = math.sqrt(0.5)  # ... times this: discs of radius p / sqrt(2) cover a square grid p
 _RADIUS_CLIP = (0.5, 1.5)  # radii are kept within these multiples of the spacing
 # float32 constants, so that the numba kernels stay in single precision
 _MIN_DEPTH = np.float32(1e-3)  # points nearer than 1 mm to the optical centre are skipped
-_MAX_SLOPE = np.float32(4.0)  # tangent-plane slope cap, pixel sizes per pixel (76 deg)
+_MAX_SLOPE = np.float32(6.0)  # tangent-plane slope cap, pixel sizes per pixel (80 deg)
+_MIN_FORESHORTENING = np.float32(0.05)  # floor of 1 - n_x^2 (a splat side >= 0.22 of its disc)
 _FAR = np.float32(1e9)  # z-buffer value of an empty pixel while rendering (0 in the output)
-_N_SQUARE = 4  # splats of 1 x 1 to 4 x 4 pixels are bucketed by size, larger ones share one
+_N_WIDTHS = 4  # splats 1 to 4 pixels wide are bucketed by width, wider ones share a bucket
 
 
 # --------------------------------------------------------------------- model
@@ -108,10 +112,12 @@ class SplatModel:
     spacing : float
         Nominal distance between neighbouring points, metres.
     radii : (n,) float32
-        Half-width of each point's splat, metres. Defaults to half the distance
-        to the point's 4th nearest neighbour (``spacing / 2`` on a square grid, so
-        that the splats tile it), clipped to ``[0.5, 1.5] * spacing``; it grows
-        where the downsampling left gaps, so that the splats close them.
+        Radius of each point's disc, metres. Defaults to ``1 / sqrt(2)`` times the
+        distance to the point's 4th nearest neighbour, clipped to
+        ``[0.5, 1.5] * spacing``: on a square grid of pitch ``p`` (the neighbour
+        distance) discs of radius ``p / sqrt(2)`` cover the surface, whatever the
+        grid's orientation in the image, and the radius grows where the
+        downsampling left gaps, so that the splats close them.
     """
 
     points: np.ndarray
@@ -393,10 +399,14 @@ def render_depth(
     """Splat a model for many poses into an RoI: the fast path (numba, parallel over poses).
 
     A point is drawn if it faces the camera (``normal . (eye - point) >= 0``) and is
-    at least 1 mm in front of it. It covers the ``n x n`` pixels nearest to its
-    projection, ``n = ceil(2 fx radius / z)`` (at most :data:`MAX_SPLAT_PIXELS`),
-    with depths from its tangent plane (slope capped at about 76 degrees); the
-    nearest depth wins.
+    at least 1 mm in front of it. It covers the ``n_c x n_r`` pixels nearest to its
+    projection, ``n_c = ceil(2 fx radius sqrt(1 - n_x^2) / z)`` columns and
+    ``n_r = ceil(2 fy radius sqrt(1 - n_y^2) / z)`` rows for the camera-frame
+    normal ``n`` (the box around its disc's image; at most
+    :data:`MAX_SPLAT_PIXELS`), with depths from the disc's plane (slope capped at
+    about 80 degrees); the nearest depth wins. Near the limb of a curved surface
+    and on faces seen at grazing angles the depth is the least accurate (a few mm
+    at 0.7 m).
 
     Parameters
     ----------
@@ -483,9 +493,9 @@ def _splat_poses(packed, sphere, Ts, intr, window, out, n_chunks):
     """
     n_poses = Ts.shape[0]
     for chunk in prange(n_chunks):
-        splats_i = np.empty((_N_SQUARE + 1, packed.shape[0], 3), np.int32)
-        splats_f = np.empty((_N_SQUARE + 1, packed.shape[0], 3), np.float32)
-        counts = np.zeros(_N_SQUARE + 1, np.int64)
+        splats_i = np.empty((_N_WIDTHS + 1, packed.shape[0], 3), np.int32)
+        splats_f = np.empty((_N_WIDTHS + 1, packed.shape[0], 3), np.float32)
+        counts = np.zeros(_N_WIDTHS + 1, np.int64)
         for p in range(chunk * n_poses // n_chunks, (chunk + 1) * n_poses // n_chunks):
             _render_pose(packed, sphere, Ts[p], intr, window, splats_i, splats_f, counts, out[p])
 
@@ -500,10 +510,10 @@ def _render_pose(packed, sphere, T, intr, window, splats_i, splats_f, counts, im
     flat[:] = _FAR
     w = img.shape[1]
     _setup_splats(packed, T, intr, window, w, splats_i, splats_f, counts)
-    _rasterise_2x2(splats_i[1], splats_f[1], counts[1], w, flat)
-    _rasterise_3x3(splats_i[2], splats_f[2], counts[2], w, flat)
-    _rasterise_4x4(splats_i[3], splats_f[3], counts[3], w, flat)
-    _rasterise(splats_i[0], splats_f[0], counts[0], w, flat)
+    _rasterise_1(splats_i[0], splats_f[0], counts[0], w, flat)
+    _rasterise_2(splats_i[1], splats_f[1], counts[1], w, flat)
+    _rasterise_3(splats_i[2], splats_f[2], counts[2], w, flat)
+    _rasterise_4(splats_i[3], splats_f[3], counts[3], w, flat)
     _rasterise(splats_i[4], splats_f[4], counts[4], w, flat)
     zero = np.float32(0.0)
     for k in range(flat.size):
@@ -540,10 +550,10 @@ def _setup_splats(packed, T, intr, window, w, splats_i, splats_f, counts):
     Splat ``j`` of bucket ``b`` covers ``splats_i[b, j, 2]`` rows of
     ``splats_i[b, j, 1]`` pixels from the flat image index ``splats_i[b, j, 0]``,
     with depth ``z0 + gc * dc + gr * dr`` at offset ``(dr, dc)`` where
-    ``splats_f[b, j] = (z0, gc, gr)``. Buckets ``0 .. _N_SQUARE - 1`` hold the
-    square splats of side ``b + 1``, the last one all others (clipped at the RoI
-    border, or larger); ``counts[b]`` is the number of splats in bucket ``b``.
-    Grouping by size keeps the rasteriser's loop branches predictable.
+    ``splats_f[b, j] = (z0, gc, gr)``. Buckets ``0 .. _N_WIDTHS - 1`` hold the
+    splats ``b + 1`` pixels wide, the last one all wider ones; ``counts[b]`` is the
+    number of splats in bucket ``b``. Grouping by width lets the rasteriser unroll
+    its column loop and keeps its branches predictable.
     """
     r00, r01, r02, t0 = T[0, 0], T[0, 1], T[0, 2], T[0, 3]
     r10, r11, r12, t1 = T[1, 0], T[1, 1], T[1, 2], T[1, 3]
@@ -575,8 +585,15 @@ def _setup_splats(packed, T, intr, window, w, splats_i, splats_f, counts):
         u = fx * (r00 * px + r01 * py + r02 * pz + t0) * iz + cx
         v = fy * (r10 * px + r11 * py + r12 * pz + t1) * iz + cy
         side = np.float32(2.0) * packed[i, 7] * iz
-        size_c = np.ceil(min(fx * side, max_side))
-        size_r = np.ceil(min(fy * side, max_side))
+        # Bounding box of the splat's disc seen along z: its half-width along image
+        # x is radius * sqrt(1 - n_x^2) for the camera-frame normal n, and along y
+        # radius * sqrt(1 - n_y^2), so that surfaces seen obliquely stay thin.
+        n_x = r00 * nx + r01 * ny + r02 * nz
+        n_y = r10 * nx + r11 * ny + r12 * nz
+        thin_c = math.sqrt(max(np.float32(1.0) - n_x * n_x, _MIN_FORESHORTENING))
+        thin_r = math.sqrt(max(np.float32(1.0) - n_y * n_y, _MIN_FORESHORTENING))
+        size_c = np.ceil(min(fx * side * thin_c, max_side))
+        size_r = np.ceil(min(fy * side * thin_r, max_side))
         n_c, n_r = int(size_c), int(size_r)
         c0 = int(np.floor(u - half * size_c + np.float32(1.0)))  # round(u - (n_c - 1) / 2)
         r0 = int(np.floor(v - half * size_r + np.float32(1.0)))
@@ -586,40 +603,53 @@ def _setup_splats(packed, T, intr, window, w, splats_i, splats_f, counts):
             continue
         # Tangent plane n_cam . X = n . (p - eye): dz/du = z^2 n_x / (fx * facing).
         k = z * z * z * inv
-        g_c = min(max((r00 * nx + r01 * ny + r02 * nz) * k * inv_fx, -cap_u * z), cap_u * z)
-        g_r = min(max((r10 * nx + r11 * ny + r12 * nz) * k * inv_fy, -cap_v * z), cap_v * z)
+        g_c = min(max(n_x * k * inv_fx, -cap_u * z), cap_u * z)
+        g_r = min(max(n_y * k * inv_fy, -cap_v * z), cap_v * z)
         n_c, n_r = c_stop - c_start, r_stop - r_start
-        square = (n_c == n_r) & (n_c <= _N_SQUARE)
-        bucket = n_c - 1 if square else _N_SQUARE
+        bucket = min(n_c, _N_WIDTHS + 1) - 1
         j = counts[bucket]
         counts[bucket] = j + 1
         splats_i[bucket, j, 0] = (r_start - y0) * w + (c_start - x0)
         splats_i[bucket, j, 1] = n_c
         splats_i[bucket, j, 2] = n_r
-        splats_f[bucket, j, 0] = z + g_c * (np.float32(c_start) - u) + g_r * (np.float32(r_start) - v)
+        dc, dr = np.float32(c_start) - u, np.float32(r_start) - v
+        splats_f[bucket, j, 0] = z + g_c * dc + g_r * dr
         splats_f[bucket, j, 1] = g_c
         splats_f[bucket, j, 2] = g_r
 
 
 @njit(fastmath=True, error_model="numpy", cache=True)
-def _rasterise_2x2(splats_i, splats_f, n, w, flat):
-    """Z-buffer ``n`` 2 x 2 splats into the flat ``(h * w)`` image (numba, unrolled)."""
+def _rasterise_1(splats_i, splats_f, n, w, flat):
+    """Z-buffer ``n`` splats one pixel wide into the flat ``(h * w)`` image (numba)."""
     for j in range(n):
-        b = splats_i[j, 0]
-        z0, g_c, g_r = splats_f[j, 0], splats_f[j, 1], splats_f[j, 2]
-        flat[b] = min(flat[b], z0)
-        flat[b + 1] = min(flat[b + 1], z0 + g_c)
-        flat[b + w] = min(flat[b + w], z0 + g_r)
-        flat[b + w + 1] = min(flat[b + w + 1], z0 + g_r + g_c)
+        b, n_r = splats_i[j, 0], splats_i[j, 2]
+        z0, g_r = splats_f[j, 0], splats_f[j, 2]
+        for _ in range(n_r):
+            flat[b] = min(flat[b], z0)
+            b += w
+            z0 += g_r
 
 
 @njit(fastmath=True, error_model="numpy", cache=True)
-def _rasterise_3x3(splats_i, splats_f, n, w, flat):
-    """Z-buffer ``n`` 3 x 3 splats into the flat ``(h * w)`` image (numba, unrolled)."""
+def _rasterise_2(splats_i, splats_f, n, w, flat):
+    """Z-buffer ``n`` splats two pixels wide into the flat ``(h * w)`` image (numba)."""
     for j in range(n):
-        b = splats_i[j, 0]
+        b, n_r = splats_i[j, 0], splats_i[j, 2]
         z0, g_c, g_r = splats_f[j, 0], splats_f[j, 1], splats_f[j, 2]
-        for _ in range(3):
+        for _ in range(n_r):
+            flat[b] = min(flat[b], z0)
+            flat[b + 1] = min(flat[b + 1], z0 + g_c)
+            b += w
+            z0 += g_r
+
+
+@njit(fastmath=True, error_model="numpy", cache=True)
+def _rasterise_3(splats_i, splats_f, n, w, flat):
+    """Z-buffer ``n`` splats three pixels wide into the flat ``(h * w)`` image (numba)."""
+    for j in range(n):
+        b, n_r = splats_i[j, 0], splats_i[j, 2]
+        z0, g_c, g_r = splats_f[j, 0], splats_f[j, 1], splats_f[j, 2]
+        for _ in range(n_r):
             flat[b] = min(flat[b], z0)
             flat[b + 1] = min(flat[b + 1], z0 + g_c)
             flat[b + 2] = min(flat[b + 2], z0 + g_c + g_c)
@@ -628,12 +658,12 @@ def _rasterise_3x3(splats_i, splats_f, n, w, flat):
 
 
 @njit(fastmath=True, error_model="numpy", cache=True)
-def _rasterise_4x4(splats_i, splats_f, n, w, flat):
-    """Z-buffer ``n`` 4 x 4 splats into the flat ``(h * w)`` image (numba, unrolled)."""
+def _rasterise_4(splats_i, splats_f, n, w, flat):
+    """Z-buffer ``n`` splats four pixels wide into the flat ``(h * w)`` image (numba)."""
     for j in range(n):
-        b = splats_i[j, 0]
+        b, n_r = splats_i[j, 0], splats_i[j, 2]
         z0, g_c, g_r = splats_f[j, 0], splats_f[j, 1], splats_f[j, 2]
-        for _ in range(4):
+        for _ in range(n_r):
             flat[b] = min(flat[b], z0)
             flat[b + 1] = min(flat[b + 1], z0 + g_c)
             flat[b + 2] = min(flat[b + 2], z0 + g_c + g_c)
@@ -644,17 +674,32 @@ def _rasterise_4x4(splats_i, splats_f, n, w, flat):
 
 @njit(fastmath=True, error_model="numpy", cache=True)
 def _rasterise(splats_i, splats_f, n, w, flat):
-    """Z-buffer ``n`` splats into the flat ``(h * w)`` image (numba).
+    """Z-buffer ``n`` splats of any size into the flat ``(h * w)`` image (numba).
 
-    Called once per size bucket: within a bucket the loop trip counts repeat, so
-    the branch predictor learns them.
+    Used for the splats wider than ``_N_WIDTHS`` pixels (poses near the camera,
+    coarse models). Rows are written four pixels at a time: LLVM compiles short
+    loops of variable length poorly (about three times slower per pixel).
     """
     for j in range(n):
         b, n_c, n_r = splats_i[j, 0], splats_i[j, 1], splats_i[j, 2]
         z0, g_c, g_r = splats_f[j, 0], splats_f[j, 1], splats_f[j, 2]
+        g_c2, g_c3, g_c4 = g_c + g_c, g_c + g_c + g_c, g_c + g_c + g_c + g_c
         for _ in range(n_r):
-            for dc in range(n_c):
-                flat[b + dc] = min(flat[b + dc], z0 + g_c * dc)
+            c, zc = b, z0
+            stop = b + n_c
+            while c + 4 <= stop:
+                flat[c] = min(flat[c], zc)
+                flat[c + 1] = min(flat[c + 1], zc + g_c)
+                flat[c + 2] = min(flat[c + 2], zc + g_c2)
+                flat[c + 3] = min(flat[c + 3], zc + g_c3)
+                c += 4
+                zc += g_c4
+            if c < stop:
+                flat[c] = min(flat[c], zc)
+            if c + 1 < stop:
+                flat[c + 1] = min(flat[c + 1], zc + g_c)
+            if c + 2 < stop:
+                flat[c + 2] = min(flat[c + 2], zc + g_c2)
             b += w
             z0 += g_r
 
