@@ -212,6 +212,18 @@ def test_model_downsampling(box):
     assert 0.8 * area / model.spacing**2 < model.n_points < 1.5 * area / model.spacing**2
 
 
+def test_points_without_normals_render_where_they_project(camera):
+    points = np.array([[0.0, 0.0, 0.0], [0.05, -0.02, 0.1]])
+    model = SplatModel(points, np.zeros((2, 3)), spacing=0.003)
+    T = np.eye(4)
+    T[2, 3] = DISTANCE
+    depth = render_depth(model, T, camera, (0, 0, camera.width, camera.height))[0]
+    for x, y, z in points + T[:3, 3]:
+        u, v = round(camera.fx * x / z + camera.cx), round(camera.fy * y / z + camera.cy)
+        assert depth[v, u] == pytest.approx(z, abs=1e-6)
+    assert (depth > 0).sum() <= 2 * 9
+
+
 def test_bad_inputs(box, camera):
     model = SplatModel.from_volume(box)
     T = _poses(1, seed=8)

@@ -273,7 +273,7 @@ class SplatModel:
 
 
 def _neighbour_radii(points: np.ndarray, spacing: float) -> np.ndarray:
-    """Half the distance to each point's 4th nearest neighbour, clipped, ``(n,) float32``."""
+    """``1 / sqrt(2)`` times the distance to each point's 4th nearest neighbour, clipped."""
     lo, hi = _RADIUS_CLIP[0] * spacing, _RADIUS_CLIP[1] * spacing
     if len(points) <= _NEIGHBOUR_RANK:
         return np.full(len(points), _COVER * spacing, dtype=np.float32)
@@ -331,7 +331,7 @@ def _grid_downsample(
 
 # ---------------------------------------------------------------- validation
 def clip_roi(camera: CameraModel, roi: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
-    """The part ``(x0, y0, w, h)`` of an RoI that lies inside the camera's image.
+    """The part ``(x0, y0, w, h)`` of an RoI that lies inside the camera's image (Python).
 
     Raises
     ------
@@ -579,8 +579,10 @@ def _setup_splats(packed, T, intr, window, w, splats_i, splats_f, counts):
         z = r20 * px + r21 * py + r22 * pz + t2
         if z < _MIN_DEPTH:
             continue
-        # One division gives both 1 / z and z^2 / facing.
-        inv = np.float32(1.0) / (z * max(facing, np.float32(1e-12)))
+        # One division gives both 1 / z and z^2 / facing (facing >= 1e-12 here, so
+        # that a zero normal, never culled, still projects correctly).
+        facing = max(facing, np.float32(1e-12))
+        inv = np.float32(1.0) / (z * facing)
         iz = facing * inv
         u = fx * (r00 * px + r01 * py + r02 * pz + t0) * iz + cx
         v = fy * (r10 * px + r11 * py + r12 * pz + t1) * iz + cy
