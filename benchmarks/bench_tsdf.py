@@ -203,6 +203,8 @@ def main() -> None:
     cube = cube_volume(centre, 0.2, config)
     integrate_ms = fuse(frames, masks, cube)
     ns_per_voxel = integrate_ms * 1e6 / cube.n_voxels
+    with tempfile.TemporaryDirectory() as tmp:
+        cube_mb = cube.save(Path(tmp) / "cube.tsdf").stat().st_size / 1e6
     del cube
     # The paper's model: initialised from the torso camera's view, then the other views.
     table = Plane.from_point_normal(np.zeros(3), np.array([0.0, 0.0, 1.0]))
@@ -252,6 +254,7 @@ def main() -> None:
         ("chamfer mm (symmetric, seen part)", chamfer_mm),
         ("U after all / U after first view", u_last / u_first),
         ("saved model file MB", saved_mb),
+        ("saved 20 cm cube file MB", cube_mb),
     ]
     for name, value in rows:
         print(f"{name:34s} {'n/a' if value is None else f'{value:10.3f}':>10s}")
@@ -268,6 +271,7 @@ def main() -> None:
                 "u_shrink": u_last / u_first,
                 "volume_mib": volume.nbytes / 2**20,
                 "saved_mb": saved_mb,
+        "saved_cube_mb": cube_mb,
             }
         )
     )

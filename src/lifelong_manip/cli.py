@@ -11,6 +11,8 @@ fuse
 register
     Register a model (saved TSDF or mesh) on one RGB-D frame with the particle
     filter; print ``T_cam_obj`` and write an overlay.
+memory
+    List, show, export, remove, merge and verify the records of an object memory.
 """
 
 from __future__ import annotations
@@ -190,6 +192,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     reg.add_argument("--seed", type=int, default=0)
     reg.set_defaults(func=_cmd_register)
+
+    from .memory.cli import add_memory_parser
+
+    add_memory_parser(sub)
     return parser
 
 

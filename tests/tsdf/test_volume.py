@@ -301,3 +301,13 @@ def test_mesh_has_no_faces_at_the_edge_of_observed_space(side):
     assert len(mesh.faces) > 100
     assert np.abs(mesh.vertices[:, 2]).max() < 1e-6  # only the plane
     assert (side * mesh.vertices[:, 0]).min() > 0.0
+
+
+def test_round_trip_with_fractional_weights(tmp_path):
+    vol = TSDFVolume.from_bounds(np.zeros(3), np.full(3, 0.02), CFG)
+    rng = np.random.default_rng(2)
+    vol.tsdf[:] = rng.uniform(-0.008, 0.008, vol.shape)
+    vol.weight[:] = rng.uniform(0, 3, vol.shape)  # not whole counts: stored as float32
+    again = TSDFVolume.load(vol.save(tmp_path / "w.tsdf"))
+    assert again.weight.tobytes() == vol.weight.tobytes()
+    assert again.tsdf.tobytes() == vol.tsdf.tobytes()

@@ -4,8 +4,10 @@ A volume file is a zip archive (numpy's ``.npz`` layout, deflate-compressed)
 holding ``tsdf.npy``, ``weight.npy``, ``color.npy``, ``carved.npy`` and
 ``meta.json``. The
 metadata records the format name, the schema version, the grid (shape, origin,
-voxel size, truncation, weight cap), the pose ``T_world_obj`` and a SHA-256
-checksum of the arrays' bytes. Files are written atomically (temporary
+voxel size, truncation, weight cap), the pose ``T_world_obj``, a SHA-256
+checksum of the arrays' bytes as they are in memory, and how each array is
+stored: losslessly re-laid for compression (the distances as byte planes,
+whole-count weights as uint8). Files are written atomically (temporary
 file, fsync, rename): a crash leaves the old file or the new one.
 
 Loading verifies everything and raises :class:`TSDFFileError` (a
@@ -46,6 +48,26 @@ def _checksum(arrays: dict[str, np.ndarray]) -> str:
     return digest.hexdigest()
 
 
+def _encode(name: str, array: np.ndarray) -> tuple[np.ndarray, str]:
+    """A lossless, better-compressing layout of an array, and its name."""
+    if name == "weight" and array.size and array.max() <= 255 and np.all(array == np.round(array)):
+        return array.astype(np.uint8), "uint8"  # weights are whole counts up to max_weight
+    if name == "tsdf":
+        # Byte planes: the high bytes of nearby float32 values agree and compress well.
+        return np.ascontiguousarray(array.view(np.uint8).reshape(-1, 4).T), "byteplanes"
+    return array, "raw"
+
+
+def _decode(name: str, stored: np.ndarray, encoding: str, shape: tuple[int, ...]) -> np.ndarray:
+    if encoding == "raw":
+        return stored
+    if encoding == "uint8" and name == "weight":
+        return stored.astype(np.float32).reshape(shape)
+    if encoding == "byteplanes" and name == "tsdf":
+        return np.ascontiguousarray(stored.T).view(np.float32).reshape(shape)
+    raise ValueError(f"unknown encoding {encoding!r} of {name}")
+
+
 def save_volume(volume: TSDFVolume, path: str | Path) -> Path:
     """Write a volume to ``path`` atomically; returns the path.
 
@@ -68,11 +90,15 @@ def save_volume(volume: TSDFVolume, path: str | Path) -> Path:
         "margin": cfg.margin,
         "T_world_obj": volume.T_world_obj.tolist(),
         "checksum_sha256": _checksum(arrays),
+        "encoding": {},
     }
+    stored = {}
+    for name, array in arrays.items():
+        stored[name], meta["encoding"][name] = _encode(name, array)
     buffer = io.BytesIO()
     with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as zf:
         zf.writestr("meta.json", json.dumps(meta, indent=1))
-        for name, array in arrays.items():
+        for name, array in stored.items():
             with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
                 np.lib.format.write_array(f, np.ascontiguousarray(array), allow_pickle=False)
     atomic_write_bytes(path, buffer.getvalue())
@@ -104,6 +130,10 @@ def load_volume(path: str | Path, memory_limit_bytes: int | None = None) -> TSDF
                     raise TSDFFileError(f"TSDF file {path} lacks {name}.npy")
                 with zf.open(f"{name}.npy") as f:
                     arrays[name] = np.lib.format.read_array(f, allow_pickle=False)
+            shape = tuple(meta["shape"])
+            full = {"tsdf": shape, "weight": shape, "color": (*shape, 3), "carved": shape}
+            for name, encoding in meta.get("encoding", {}).items():
+                arrays[name] = _decode(name, arrays[name], encoding, full[name])
     except TSDFFileError:
         raise
     except (zipfile.BadZipFile, zipfile.LargeZipFile, OSError, EOFError, ValueError) as err:
