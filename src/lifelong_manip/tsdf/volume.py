@@ -539,20 +539,13 @@ class TSDFVolume:
 
         Raises ``ValueError`` if U is empty.
         """
-        points = self._conservative_boundary()
-        if len(points) < 4:
-            raise ValueError("the conservative volume is empty")
-        half = 0.5 * self.voxel_size
-        offsets = np.array(
-            [[x, y, z] for x in (-half, half) for y in (-half, half) for z in (-half, half)]
-        )
-        hull = trimesh.convex.convex_hull((points[:, None, :] + offsets).reshape(-1, 3))
-        return OrientedBox.from_points(hull.vertices)
+        return OrientedBox.from_points(self.conservative_hull().vertices)
 
     def conservative_hull(self) -> trimesh.Trimesh:
         """Convex hull of U (object frame), a collision shape for planning.
 
         Conservative: it contains every voxel of U (their corners included).
+        Raises ``ValueError`` if U is empty.
         """
         points = self._conservative_boundary()
         if len(points) < 4:
