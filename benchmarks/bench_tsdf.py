@@ -271,7 +271,7 @@ def main() -> None:
                 "u_shrink": u_last / u_first,
                 "volume_mib": volume.nbytes / 2**20,
                 "saved_mb": saved_mb,
-        "saved_cube_mb": cube_mb,
+                "saved_cube_mb": cube_mb,
             }
         )
     )

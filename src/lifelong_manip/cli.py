@@ -13,6 +13,8 @@ register
     filter; print ``T_cam_obj`` and write an overlay.
 memory
     List, show, export, remove, merge and verify the records of an object memory.
+ablate-recognition
+    The Table II ablation (precision/recall over K and delta) on a recording.
 """
 
 from __future__ import annotations
@@ -194,8 +196,10 @@ def build_parser() -> argparse.ArgumentParser:
     reg.set_defaults(func=_cmd_register)
 
     from .memory.cli import add_memory_parser
+    from .recognition.cli import add_ablate_parser
 
     add_memory_parser(sub)
+    add_ablate_parser(sub)
     return parser
 
 

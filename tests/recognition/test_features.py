@@ -1,0 +1,72 @@
+import numpy as np
+import pytest
+
+from lifelong_manip.recognition import ColorTextureExtractor, FeatureExtractor, crop_object
+
+
+def test_extractor_shape_dtype_norm(make_object):
+    ex = ColorTextureExtractor()
+    assert isinstance(ex, FeatureExtractor)
+    crops = np.stack([crop_object(*make_object(n)) for n in ("red_box", "blue_disc")])
+    f = ex.extract(crops)
+    assert f.shape == (2, ex.dim) and f.dtype == np.float32
+    np.testing.assert_allclose(np.linalg.norm(f, axis=1), 1.0, atol=1e-5)
+    assert np.all(f >= 0)
+    np.testing.assert_array_equal(f, ex.extract(crops))  # deterministic
+
+
+def test_extractor_resizes_other_sizes(make_object):
+    ex = ColorTextureExtractor()
+    crop = crop_object(*make_object("red_box"), size=96)
+    assert ex.extract(crop[None]).shape == (1, ex.dim)
+
+
+def test_same_object_nearer_than_other(make_object):
+    ex = ColorTextureExtractor()
+    a0 = ex.extract(crop_object(*make_object("red_box", 0))[None])[0]
+    a1 = ex.extract(crop_object(*make_object("red_box", 1))[None])[0]
+    b = ex.extract(crop_object(*make_object("yellow_box", 0))[None])[0]
+    assert 1 - a0 @ a1 < 1 - a0 @ b
+
+
+def test_extractor_errors():
+    ex = ColorTextureExtractor()
+    with pytest.raises(ValueError, match="all black"):
+        ex.extract(np.zeros((1, 128, 128, 3), np.uint8))
+    with pytest.raises(ValueError, match="shape"):
+        ex.extract(np.ones((2, 128, 128), np.uint8))
+    with pytest.raises(ValueError, match="uint8"):
+        ex.extract(np.ones((1, 128, 128, 3), np.float32))
+    with pytest.raises(ValueError, match="empty"):
+        ex.extract(np.ones((0, 128, 128, 3), np.uint8))
+
+
+def test_resnet_random_weights():
+    pytest.importorskip("torchvision")
+    from lifelong_manip.recognition import ResNet50Extractor
+
+    ex = ResNet50Extractor(weights="random")
+    f = ex.extract(np.full((2, 64, 64, 3), 120, np.uint8))
+    assert f.shape == (2, 2048) and f.dtype == np.float32
+    np.testing.assert_allclose(np.linalg.norm(f, axis=1), 1.0, atol=1e-4)
+
+
+def test_resnet_missing_weights(tmp_path, monkeypatch):
+    pytest.importorskip("torchvision")
+    from lifelong_manip.recognition import ResNet50Extractor
+
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path))
+    with pytest.raises(FileNotFoundError, match="pip install"):
+        ResNet50Extractor()
+
+
+def test_resnet_without_torch():
+    try:
+        import torchvision  # noqa: F401
+    except ImportError:
+        from lifelong_manip.recognition import ResNet50Extractor
+
+        with pytest.raises(ImportError, match="pip install"):
+            ResNet50Extractor()
+    else:
+        pytest.skip("torchvision is installed")
