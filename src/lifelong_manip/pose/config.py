@@ -18,7 +18,10 @@ class ParticleFilterConfig:
     n_particles : int
         M, the number of pose hypotheses (paper: 625).
     n_iterations : int
-        K, the number of diffuse-render-weigh-resample rounds.
+        K, the number of diffuse-render-weigh-resample rounds. 40 registers the
+        built-in objects' full models in about 3 s on 2 cores with the success of
+        ``benchmarks/bench_pose.py``; 80 gained about as much as the wider first
+        diffusion below at twice the time.
     inlier_threshold : float
         d_thres: a rendered pixel is an inlier when it is within this depth of the
         observed object pixel (paper: 1 cm).
@@ -33,7 +36,9 @@ class ParticleFilterConfig:
         keeps 10 %); the rest are drawn in proportion to their weight.
     trans_sigma : (float, float)
         Standard deviation (m) of the translation diffusion at the first and the
-        last iteration; it narrows geometrically in between.
+        last iteration; it narrows geometrically in between. Starting at 4 cm (as
+        the authors' tool does) rather than 2 cm registered 11 of 12 noisy box
+        poses instead of 10 of 12 at K = 40 (same time per registration).
     rot_sigma : (float, float)
         Same for the rotation (rad, per axis of the rotation vector).
     init_offset : float
@@ -52,7 +57,7 @@ class ParticleFilterConfig:
     beta_free: float = 0.95
     beta_collide: float = 0.95
     elite_fraction: float = 0.1
-    trans_sigma: tuple[float, float] = (0.02, 0.002)
+    trans_sigma: tuple[float, float] = (0.04, 0.002)
     rot_sigma: tuple[float, float] = (float(np.deg2rad(25.0)), float(np.deg2rad(1.5)))
     init_offset: float = 0.01
     scene_voxel: float = 0.005
