@@ -52,7 +52,7 @@ class SegmentationConfig:
 def find_table(
     frame: RGBDFrame,
     rng: np.random.Generator,
-    up: np.ndarray = (0.0, 0.0, 1.0),
+    up: np.ndarray | None = (0.0, 0.0, 1.0),
     exclude: np.ndarray | None = None,
     config: SegmentationConfig | None = None,
     max_points: int = 20_000,
@@ -64,8 +64,10 @@ def find_table(
     frame : RGBDFrame
     rng : numpy.random.Generator
         Subsampling and RANSAC randomness.
-    up : (3,) float
+    up : (3,) float or None
         Rough world up direction; the plane's normal is oriented along it.
+        ``None``: the normal points to the camera's side (for frames whose world
+        is the camera frame, with no known up).
     exclude : (H, W) bool, optional
         Pixels not to use (e.g. the robot's).
     config : SegmentationConfig, optional
@@ -93,8 +95,10 @@ def find_table(
         rng,
         threshold=config.plane_threshold,
         iterations=300,
-        up_hint=np.asarray(up, dtype=np.float64),
+        up_hint=None if up is None else np.asarray(up, dtype=np.float64),
     )
+    if up is None and plane.signed_distance(frame.camera.position[None])[0] < 0:
+        plane = plane.flipped()
     return plane
 
 

@@ -15,8 +15,7 @@ import numpy as np
 
 from ..geometry.camera import CameraModel
 from ..geometry.frame import RGBDFrame, decode_depth
-from ..geometry.plane import Plane, fit_plane_ransac
-from ..perception import segment_object
+from ..perception import find_table, segment_object
 from ..tsdf.render import render_depth
 from ..tsdf.volume import TSDFVolume
 from .config import ParticleFilterConfig
@@ -64,16 +63,6 @@ def read_frame(rgb_path, depth_path, depth_scale: float, intrinsics) -> RGBDFram
     return RGBDFrame(rgb[..., ::-1].copy(), decode_depth(raw, depth_scale), camera)
 
 
-def _table_facing_camera(frame: RGBDFrame, rng: np.random.Generator) -> Plane:
-    points = frame.points(frame="camera")
-    if len(points) < 100:
-        raise ValueError(f"need at least 100 valid depth pixels, got {len(points)}")
-    if len(points) > 20_000:
-        points = points[rng.choice(len(points), 20_000, replace=False)]
-    plane, _ = fit_plane_ransac(points, rng, threshold=0.006, iterations=300)
-    return plane if plane.d > 0 else plane.flipped()  # the camera (origin) above it
-
-
 def register_frame(
     model,
     frame: RGBDFrame,
@@ -90,7 +79,7 @@ def register_frame(
     mask : (H, W) bool
         The object pixels used.
     """
-    table = _table_facing_camera(frame, rng)
+    table = find_table(frame, rng, up=None)
     if mask is None:
         mask = segment_object(frame, table, prefer="central")
     result = ParticleFilter(config).estimate(model, frame, mask, table, rng)
