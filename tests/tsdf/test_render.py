@@ -6,7 +6,14 @@ from scipy.ndimage import binary_dilation, binary_erosion
 
 from lifelong_manip.geometry.camera import CameraModel
 from lifelong_manip.geometry.se3 import so3_exp
-from lifelong_manip.tsdf.render import SplatModel, clip_roi, raycast_depth, render_depth
+from lifelong_manip.tsdf.render import (
+    BLOCK_POINTS,
+    SplatModel,
+    clip_roi,
+    raycast_depth,
+    render_depth,
+    render_inliers,
+)
 from lifelong_manip.tsdf.volume import TSDFConfig, TSDFVolume
 
 VOXEL = 0.002
@@ -259,3 +266,40 @@ def test_out_buffer_is_reused(box, camera):
     result = render_depth(model, Ts, camera, ROI, out=out)
     assert result is out
     np.testing.assert_array_equal(out, render_depth(model, Ts, camera, ROI))
+
+
+def test_inliers_match_counts_on_the_rendered_images(box, camera):
+    model = SplatModel.from_volume(box)
+    Ts = _poses(12, seed=10)
+    rendered = render_depth(model, Ts, camera, ROI)
+    rng = np.random.default_rng(4)
+    observed = rendered[0] + rng.normal(0.0, 0.006, rendered[0].shape).astype(np.float32)
+    observed[rng.random(observed.shape) < 0.2] = 0.0
+    observed[rendered[0] == 0] = 0.0
+    inliers, drawn = render_inliers(model, Ts, camera, ROI, observed, 0.01)
+    expect_in = ((rendered > 0) & (observed > 0) & (np.abs(rendered - observed) < 0.01)).sum((1, 2))
+    np.testing.assert_array_equal(drawn, (rendered > 0).sum(axis=(1, 2)))
+    np.testing.assert_array_equal(inliers, expect_in)
+    assert inliers[0] == inliers.max() and 0 < inliers[0] < drawn[0]
+    with pytest.raises(ValueError, match=r"observed must have the RoI's shape \(160, 160\)"):
+        render_inliers(model, Ts, camera, ROI, observed[:10], 0.01)
+    with pytest.raises(ValueError, match="threshold must be a positive"):
+        render_inliers(model, Ts, camera, ROI, observed, 0.0)
+
+
+def test_back_face_blocks_bound_their_points(box):
+    """Every point's n . (e - p) is at most its block's bound, for any optical centre."""
+    model = SplatModel.from_volume(box)
+    soa, starts, cones = model._soa, model._starts, model._cones
+    assert starts[0] == 0 and starts[-1] == model.n_points
+    assert np.diff(starts).max() <= BLOCK_POINTS
+    rng = np.random.default_rng(5)
+    eyes = rng.normal(0.0, 1.0, (200, 3))
+    eyes *= rng.uniform(0.1, 2.0, (200, 1)) / np.linalg.norm(eyes, axis=1, keepdims=True)
+    block = np.repeat(np.arange(len(cones)), np.diff(starts))
+    c = cones[block].astype(np.float64)
+    facing = eyes @ soa[3:6].astype(np.float64) - soa[6]  # (eyes, points)
+    bound = eyes @ c[:, :3].T + np.linalg.norm(eyes, axis=1)[:, None] * c[:, 3] - c[:, 4]
+    assert np.all(facing <= bound + 1e-9)
+    # the bound culls: for a far eye, some whole blocks face away
+    assert np.any(bound < 0)

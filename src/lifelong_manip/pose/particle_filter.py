@@ -9,7 +9,7 @@ Given a frame, the object's pixels (from segmentation) and the table plane:
    uniform on SO(3);
 4. ``K`` times: diffuse every particle on SE(3) (Gaussian in the tangent space,
    about the model's centroid, narrowing over the iterations), render the model
-   in the RoI for all particles (:func:`lifelong_manip.tsdf.render.render_depth`),
+   in the RoI for all particles (:func:`lifelong_manip.tsdf.render.render_inliers`),
    weigh each by its count of pixel inliers (``|rendered - observed| < d_thres``),
    then resample in proportion to the weights (systematic resampling, the best
    ``elite_fraction`` kept as they are); the best particle ever seen is kept, so
@@ -34,11 +34,11 @@ from ..geometry.frame import RGBDFrame
 from ..geometry.plane import Plane
 from ..geometry.se3 import make_transform, se3_exp
 from ..geometry.so3 import random_rotations
-from ..tsdf.render import SplatModel, render_depth
+from ..tsdf.render import SplatModel, render_depth, render_inliers
 from ..tsdf.scene import SceneTSDF
 from ..tsdf.volume import TSDFVolume
 from .config import ParticleFilterConfig
-from .scoring import count_inliers, roi_of_mask, systematic_resample
+from .scoring import roi_of_mask, systematic_resample
 
 __all__ = ["ParticleFilter", "PoseResult", "as_splat_model", "rendered_points"]
 
@@ -246,7 +246,6 @@ class ParticleFilter:
         t0 = centroid + rng.normal(0.0, cfg.init_offset, size=(M, 3))
         particles = make_transform(R0, t0)
         keep = np.zeros(M, dtype=bool)  # elites skip the next diffusion
-        buffer = np.empty((M, h, w), dtype=np.float32)
         best_T, best_w = particles[0], -1
         weights = np.zeros(M, dtype=np.int64)
         for k in range(cfg.n_iterations):
@@ -256,8 +255,9 @@ class ParticleFilter:
             )
             xi[keep] = 0.0
             particles = particles @ se3_exp(xi)
-            rendered = render_depth(splats, particles @ T_centre_obj, camera, roi, out=buffer)
-            weights, _ = count_inliers(rendered, observed, cfg.inlier_threshold)
+            weights, _ = render_inliers(
+                splats, particles @ T_centre_obj, camera, roi, observed, cfg.inlier_threshold
+            )
             i = int(np.argmax(weights))
             if weights[i] > best_w:
                 best_w, best_T = int(weights[i]), particles[i].copy()

@@ -26,10 +26,10 @@ import numpy as np
 
 from ..geometry.frame import RGBDFrame
 from ..geometry.se3 import invert_transform, make_transform, se3_exp
-from ..tsdf.render import SplatModel, render_depth
+from ..tsdf.render import SplatModel, render_depth, render_inliers
 from ..tsdf.volume import TSDFVolume
 from .config import ParticleFilterConfig
-from .scoring import count_inliers, roi_of_mask, systematic_resample
+from .scoring import roi_of_mask, systematic_resample
 
 __all__ = ["TrackResult", "Tracker", "TrackerConfig"]
 
@@ -161,8 +161,9 @@ class Tracker:
                 )
             observed[exclude] = 0.0
         observed = np.ascontiguousarray(observed[y0 : y0 + h, x0 : x0 + w], dtype=np.float32)
-        rendered = render_depth(self._model, T_cam_world @ particles, camera, roi)
-        weights, _ = count_inliers(rendered, observed, cfg.inlier_threshold)
+        weights, _ = render_inliers(
+            self._model, T_cam_world @ particles, camera, roi, observed, cfg.inlier_threshold
+        )
         best = int(np.argmax(weights))
         self.T_world_obj = particles[best].copy()
         self.particles = particles[systematic_resample(weights, n, self.rng)]

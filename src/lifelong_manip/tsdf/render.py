@@ -28,13 +28,17 @@ the image at all raises ``ValueError``.
 
 Cost of the fast path
 ---------------------
-Per call, points that face away from every pose's camera are dropped. Per pose,
-every remaining point costs a back-face test, every front-facing point a
-projection (one division) and a few dozen flops to size and place its splat, and
-every covered pixel a read-min-write of the z-buffer; then the ``h x w`` image
-is written out. The splats are grouped by width, so that the rasteriser's loops
-are unrolled and its branches predictable. The point count (set by the spacing)
-and the z-buffer updates per covered pixel (about two) dominate.
+The model's points are stored in blocks of up to :data:`BLOCK_POINTS` points
+with similar normals (one bin of a cube map of normal directions), each with a
+cone bounding its normals. Per pose, a block whose cone faces away from the
+camera is skipped whole; the points of the others are projected in two
+branch-free loops that the compiler vectorises (position, splat size and
+corner; depth slopes), and their splats are z-buffered into a scratch image
+that stays in the core's cache; the image is then written out once. The
+splats are about two pixels apart, and a z-buffer update per covered pixel and
+per overlapping splat (about two) is the rest of the cost.
+:func:`render_inliers` scores the scratch image against an observed depth
+instead of writing it, which is what the particle filter's weights need.
 """
 
 from __future__ import annotations
@@ -58,12 +62,14 @@ if TYPE_CHECKING:
     from .volume import TSDFVolume
 
 __all__ = [
+    "BLOCK_POINTS",
     "DEFAULT_SPACING",
     "MAX_SPLAT_PIXELS",
     "SplatModel",
     "clip_roi",
     "raycast_depth",
     "render_depth",
+    "render_inliers",
 ]
 
 logger = logging.getLogger(__name__)
@@ -92,7 +98,19 @@ _MIN_DEPTH = np.float32(1e-3)  # points nearer than 1 mm to the optical centre a
 _MAX_SLOPE = np.float32(6.0)  # tangent-plane slope cap, pixel sizes per pixel (80 deg)
 _MIN_FORESHORTENING = np.float32(0.05)  # floor of 1 - n_x^2 (a splat side >= 0.22 of its disc)
 _FAR = np.float32(1e9)  # z-buffer value of an empty pixel while rendering (0 in the output)
-_N_WIDTHS = 4  # splats 1 to 4 pixels wide are bucketed by width, wider ones share a bucket
+_EMPTY = np.float32(5e8)  # a z-buffer value above this is empty (splat lanes beyond a splat's
+# width carry _FAR plus a small slope, so they never win the min and never read as depth)
+# Fast-math flags of the splatting kernels: no reassociation, contraction or
+# approximate reciprocals, so that the vectorised loops and their scalar remainders
+# round alike and a pose renders the same whatever its place in a batch.
+_EXACT = {"nnan", "ninf", "nsz"}
+_PAD = 8  # scratch image slack: a splat row is written four lanes at a time
+
+BLOCK_POINTS = 128
+"""Most points per block of a :class:`SplatModel` (the unit of back-face culling)."""
+
+_NORMAL_BINS = 4  # per cube-map face and axis: 6 x 4 x 4 normal bins, cones of about 20 deg
+_MAX_PIXELS = 1 << 21  # splats are coded as (flat index << 10 | rows << 5 | columns) in int32
 
 
 # --------------------------------------------------------------------- model
@@ -124,7 +142,9 @@ class SplatModel:
     normals: np.ndarray
     spacing: float
     radii: np.ndarray | None = None
-    _packed: np.ndarray = field(init=False, repr=False, compare=False)
+    _soa: np.ndarray = field(init=False, repr=False, compare=False)
+    _starts: np.ndarray = field(init=False, repr=False, compare=False)
+    _cones: np.ndarray = field(init=False, repr=False, compare=False)
     _sphere: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -152,7 +172,10 @@ class SplatModel:
         object.__setattr__(self, "normals", normals)
         object.__setattr__(self, "spacing", float(self.spacing))
         object.__setattr__(self, "radii", radii)
-        object.__setattr__(self, "_packed", _pack(points, normals, radii))
+        soa, starts, cones = _pack_blocks(points, normals, radii)
+        object.__setattr__(self, "_soa", soa)
+        object.__setattr__(self, "_starts", starts)
+        object.__setattr__(self, "_cones", cones)
         object.__setattr__(self, "_sphere", _bounding_sphere(points, radii))
 
     # ------------------------------------------------------------ builders
@@ -281,14 +304,64 @@ def _neighbour_radii(points: np.ndarray, spacing: float) -> np.ndarray:
     return np.clip(_COVER * dist[:, _NEIGHBOUR_RANK], lo, hi).astype(np.float32)
 
 
-def _pack(points: np.ndarray, normals: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """Rows ``(p, n, n . p, radius)``, ``(n, 8) float32``: one 32-byte line per point."""
-    packed = np.zeros((len(points), 8), dtype=np.float32)
-    packed[:, 0:3] = points
-    packed[:, 3:6] = normals
-    packed[:, 6] = np.einsum("ij,ij->i", points.astype(np.float64), normals.astype(np.float64))
-    packed[:, 7] = radii
-    return packed
+def _pack_blocks(
+    points: np.ndarray, normals: np.ndarray, radii: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sort the points into blocks of similar normals for the renderer (numpy).
+
+    Returns
+    -------
+    soa : (8, n) float32
+        Rows ``px, py, pz, nx, ny, nz, n . p, radius`` of the points in block order.
+    starts : (n_blocks + 1,) int64
+        Block ``k`` holds columns ``starts[k]:starts[k + 1]`` of ``soa``.
+    cones : (n_blocks, 5) float32
+        ``(a, delta, d_min)`` per block: every normal ``n`` of the block has
+        ``|n - a| <= delta`` and every point ``n . p >= d_min``, so that
+        ``n . (e - p) <= a . e + delta |e| - d_min`` for any optical centre ``e``:
+        when the right side is negative the whole block faces away. Points with a
+        zero normal get their own blocks, which are never culled.
+    """
+    n = len(points)
+    p64, n64 = points.astype(np.float64), normals.astype(np.float64)
+    idx = np.arange(n)
+    absn = np.abs(n64)
+    axis = np.argmax(absn, axis=1)
+    face = 2 * axis + (n64[idx, axis] > 0)
+    major = np.maximum(absn[idx, axis], 1e-12)
+    cells = []
+    for offset in (1, 2):  # cube-map coordinates of the two other axes, in [-1, 1]
+        coord = n64[idx, (axis + offset) % 3] / major
+        cells.append(np.clip(((coord + 1.0) * 0.5 * _NORMAL_BINS).astype(np.int64), 0, 3))
+    key = (face * _NORMAL_BINS + cells[0]) * _NORMAL_BINS + cells[1]
+    key[~np.any(n64 != 0.0, axis=1)] = 6 * _NORMAL_BINS**2
+    order = np.lexsort((p64[:, 2], p64[:, 1], p64[:, 0], key))
+    key = key[order]
+    new_bin = np.flatnonzero(np.diff(key)) + 1
+    bin_starts = np.concatenate([[0], new_bin, [n]]) if n else np.zeros(1, np.int64)
+    starts = [0]
+    for lo, hi in zip(bin_starts[:-1], bin_starts[1:], strict=True):
+        starts.extend(range(int(lo) + BLOCK_POINTS, int(hi), BLOCK_POINTS))
+        starts.append(int(hi))
+    starts = np.unique(np.asarray(starts, dtype=np.int64))
+    p64, n64 = p64[order], n64[order]
+    soa = np.empty((8, n), dtype=np.float32)
+    soa[0:3] = p64.T
+    soa[3:6] = n64.T
+    d = np.einsum("ij,ij->i", p64, n64)
+    soa[6] = d
+    soa[7] = radii[order]
+    cones = np.zeros((len(starts) - 1, 5), dtype=np.float32)
+    for k, (lo, hi) in enumerate(zip(starts[:-1], starts[1:], strict=True)):
+        mean = n64[lo:hi].mean(axis=0)
+        norm = np.linalg.norm(mean)
+        a = mean / norm if norm > 1e-9 else np.array([0.0, 0.0, 1.0])
+        delta = np.linalg.norm(n64[lo:hi] - a, axis=1).max()
+        d_min = d[lo:hi].min()
+        # Margins for float32 rounding in the kernel: a block is culled only when it
+        # faces away by more than about 10 micrometres.
+        cones[k] = (*a, delta * (1.0 + 1e-4) + 1e-6, d_min - 1e-5 * (1.0 + abs(d_min)))
+    return soa, starts, cones
 
 
 def _bounding_sphere(points: np.ndarray, radii: np.ndarray) -> np.ndarray:
@@ -310,8 +383,7 @@ def _grid_downsample(
     dominant signed axis (six classes), so that a cell across a sharp edge keeps a
     point of each face: otherwise the face seen by the camera could lose its last
     row of points to the face turned away. The indices come sorted by normal class,
-    then cell, which keeps the renderer's back-face test predictable and its
-    memory accesses local.
+    then cell.
     """
     if len(points) == 0:
         return np.zeros(0, dtype=np.int64)
@@ -433,9 +505,7 @@ def render_depth(
         On a wrong pose shape, an RoI outside the image, an empty model or a
         wrong ``out`` buffer.
     """
-    if model.n_points == 0:
-        raise ValueError("model has no surface points")
-    camera, Ts, (x0, y0, w, h), bounds = _prepare(Ts_cam_obj, camera, roi, np.float32)
+    camera, Ts, (x0, y0, w, h), intrinsics, window = _prepare_splats(model, Ts_cam_obj, camera, roi)
     shape = (len(Ts), h, w)
     if out is None:
         out = np.empty(shape, dtype=np.float32)
@@ -451,76 +521,215 @@ def render_depth(
         )
     if len(Ts) == 0:
         return out
-    intrinsics = np.array([camera.fx, camera.fy, camera.cx, camera.cy], np.float32)
-    # In-image part of the RoI in full-image pixels, and the RoI origin. Splats are
-    # placed in full-image pixels and then shifted by whole pixels, so that a crop
-    # renders exactly the pixels of the full image.
-    c_lo, c_hi, r_lo, r_hi = bounds
-    window = np.array([c_lo + x0, c_hi + x0, r_lo + y0, r_hi + y0, x0, y0], np.int64)
     n_chunks = min(len(Ts), numba.get_num_threads())
-    packed = _front_facing_for_some(model._packed, Ts)
-    _splat_poses(packed, model._sphere, Ts, intrinsics, window, out, n_chunks)
+    _splat_poses(
+        model._soa,
+        model._starts,
+        model._cones,
+        model._sphere,
+        Ts,
+        intrinsics,
+        window,
+        out,
+        n_chunks,
+    )
     return out
 
 
-def _front_facing_for_some(packed: np.ndarray, Ts: np.ndarray) -> np.ndarray:
-    """The rows of ``packed`` that face at least one of the poses' cameras (numpy).
+def render_inliers(
+    model: SplatModel,
+    Ts_cam_obj: np.ndarray,
+    camera: CameraModel,
+    roi: tuple[int, int, int, int],
+    observed: np.ndarray,
+    threshold: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel inliers of many poses against an observed depth, without keeping the renders.
 
-    Conservative: the optical centres (object frame) are bounded by a sphere
-    ``(centre, rho)``, and a point is dropped only if ``n . (e - p) < 0`` for every
-    ``e`` in it, i.e. ``n . centre - n . p + rho |n| < 0``. Particles cluster, so
-    this removes most back faces once per call instead of once per pose.
+    Renders exactly as :func:`render_depth` and counts, per pose, the RoI pixels
+    where both the rendering and ``observed`` have depth and the two differ by
+    less than ``threshold``: the particle filter's weights. The depth images stay
+    in a per-thread scratch buffer and are never written out, which saves the
+    ``P x h x w`` output and a second pass over it.
+
+    Parameters
+    ----------
+    model, Ts_cam_obj, camera, roi
+        As for :func:`render_depth`.
+    observed : (h, w) float
+        Observed depth in the RoI, metres, 0 where there is none (or where the
+        pixel does not belong to the object).
+    threshold : float
+        Inlier threshold on ``|rendered - observed|``, metres (> 0).
+
+    Returns
+    -------
+    inliers : (P,) int64
+        Pixels rendered and observed that agree within ``threshold``.
+    drawn : (P,) int64
+        Pixels rendered.
+
+    Raises
+    ------
+    ValueError
+        As :func:`render_depth`, or on an ``observed`` of the wrong shape or a
+        non-positive threshold.
     """
-    R = Ts[:, :3, :3].astype(np.float64)
-    eyes = -np.einsum("pji,pj->pi", R, Ts[:, :3, 3].astype(np.float64))
-    centre = 0.5 * (eyes.min(axis=0) + eyes.max(axis=0))
-    rho = float(np.linalg.norm(eyes - centre, axis=1).max())
-    normals = packed[:, 3:6].astype(np.float64)
-    bound = normals @ centre - packed[:, 6] + rho * np.linalg.norm(normals, axis=1)
-    keep = bound >= 0
-    return packed if keep.all() else np.ascontiguousarray(packed[keep])
+    camera, Ts, (x0, y0, w, h), intrinsics, window = _prepare_splats(model, Ts_cam_obj, camera, roi)
+    observed = np.ascontiguousarray(observed, dtype=np.float32)
+    if observed.shape != (h, w):
+        raise ValueError(f"observed must have the RoI's shape {(h, w)}, got {observed.shape}")
+    if not (math.isfinite(threshold) and threshold > 0):
+        raise ValueError(f"threshold must be a positive number of metres, got {threshold}")
+    inliers = np.zeros(len(Ts), dtype=np.int64)
+    drawn = np.zeros(len(Ts), dtype=np.int64)
+    if len(Ts) == 0:
+        return inliers, drawn
+    n_chunks = min(len(Ts), numba.get_num_threads())
+    _splat_inliers(
+        model._soa,
+        model._starts,
+        model._cones,
+        model._sphere,
+        Ts,
+        intrinsics,
+        window,
+        np.where(np.isfinite(observed), observed, 0.0).astype(np.float32),
+        np.float32(threshold),
+        inliers,
+        drawn,
+        n_chunks,
+    )
+    return inliers, drawn
 
 
-@njit(parallel=True, fastmath=True, error_model="numpy", cache=True)
-def _splat_poses(packed, sphere, Ts, intr, window, out, n_chunks):
+def _prepare_splats(model, Ts_cam_obj, camera, roi):
+    """Shared validation of :func:`render_depth` and :func:`render_inliers`.
+
+    Returns the camera, the float32 poses, the RoI, ``(fx, fy, cx, cy)`` float32
+    and the window ``(c_lo, c_hi, r_lo, r_hi, x0, y0)`` int64: the in-image part
+    of the RoI in full-image pixels and the RoI origin. Splats are placed in
+    full-image pixels and shifted by whole pixels, so that a crop renders exactly
+    the pixels of the full image.
+    """
+    if not isinstance(model, SplatModel):
+        raise TypeError(f"model must be a SplatModel, got {type(model).__name__}")
+    if model.n_points == 0:
+        raise ValueError("model has no surface points")
+    camera, Ts, (x0, y0, w, h), bounds = _prepare(Ts_cam_obj, camera, roi, np.float32)
+    if w * h >= _MAX_PIXELS:
+        raise ValueError(
+            f"roi of {w} x {h} pixels is too large for the splat renderer "
+            f"(at most {_MAX_PIXELS - 1} pixels); render it in tiles"
+        )
+    intrinsics = np.array([camera.fx, camera.fy, camera.cx, camera.cy], np.float32)
+    c_lo, c_hi, r_lo, r_hi = bounds
+    window = np.array([c_lo + x0, c_hi + x0, r_lo + y0, r_hi + y0, x0, y0], np.int64)
+    return camera, Ts, (x0, y0, w, h), intrinsics, window
+
+
+def _largest_block(starts: np.ndarray) -> int:
+    return int(np.max(np.diff(starts))) if len(starts) > 1 else 1
+
+
+@njit(parallel=True, fastmath=_EXACT, error_model="numpy", cache=True)
+def _splat_poses(soa, starts, cones, sphere, Ts, intr, window, out, n_chunks):
     """Render every pose into ``out[p]`` (numba, prange over contiguous chunks of poses).
 
-    ``intr = (fx, fy, cx, cy)`` of the full image; ``window = (c_lo, c_hi, r_lo,
-    r_hi, x0, y0)``: the full-image pixels ``[c_lo, c_hi) x [r_lo, r_hi)`` are
-    rendered, pixel ``(c, r)`` into ``out[p, r - y0, c - x0]``. Each chunk owns its
-    scratch splat lists, so that nothing is shared between threads and nothing is
-    allocated per pose.
+    Each chunk owns its scratch image and splat lists, so that nothing is shared
+    between threads and nothing is allocated per pose.
     """
-    n_poses = Ts.shape[0]
+    n_poses, h, w = out.shape
+    n_block = 1
+    for k in range(starts.shape[0] - 1):
+        n_block = max(n_block, starts[k + 1] - starts[k])
     for chunk in prange(n_chunks):
-        splats_i = np.empty((_N_WIDTHS + 1, packed.shape[0], 3), np.int32)
-        splats_f = np.empty((_N_WIDTHS + 1, packed.shape[0], 3), np.float32)
-        counts = np.zeros(_N_WIDTHS + 1, np.int64)
+        buf = np.empty(h * w + _PAD, np.float32)
+        code = np.empty(n_block, np.int32)
+        z0s = np.empty(n_block, np.float32)
+        gcs = np.empty(n_block, np.float32)
+        grs = np.empty(n_block, np.float32)
         for p in range(chunk * n_poses // n_chunks, (chunk + 1) * n_poses // n_chunks):
-            _render_pose(packed, sphere, Ts[p], intr, window, splats_i, splats_f, counts, out[p])
+            _render_pose(
+                soa, starts, cones, sphere, Ts[p], intr, window, w, buf, code, z0s, gcs, grs
+            )
+            flat = out[p].reshape(h * w)
+            zero = np.float32(0.0)
+            for q in range(h * w):
+                d = buf[q]
+                flat[q] = d if d < _EMPTY else zero
 
 
-@njit(fastmath=True, error_model="numpy", cache=True)
-def _render_pose(packed, sphere, T, intr, window, splats_i, splats_f, counts, img):
-    """One pose ``T (4, 4) float32`` into ``img (h, w) float32`` (numba)."""
-    flat = img.reshape(img.size)
+@njit(parallel=True, fastmath=_EXACT, error_model="numpy", cache=True)
+def _splat_inliers(
+    soa, starts, cones, sphere, Ts, intr, window, observed, threshold, inliers, drawn, n_chunks
+):
+    """Inlier and drawn pixel counts of every pose (numba, prange over chunks of poses)."""
+    n_poses = Ts.shape[0]
+    h, w = observed.shape
+    obs = observed.reshape(h * w)
+    n_block = 1
+    for k in range(starts.shape[0] - 1):
+        n_block = max(n_block, starts[k + 1] - starts[k])
+    for chunk in prange(n_chunks):
+        buf = np.empty(h * w + _PAD, np.float32)
+        code = np.empty(n_block, np.int32)
+        z0s = np.empty(n_block, np.float32)
+        gcs = np.empty(n_block, np.float32)
+        grs = np.empty(n_block, np.float32)
+        for p in range(chunk * n_poses // n_chunks, (chunk + 1) * n_poses // n_chunks):
+            _render_pose(
+                soa, starts, cones, sphere, Ts[p], intr, window, w, buf, code, z0s, gcs, grs
+            )
+            n_in = 0
+            n_drawn = 0
+            for q in range(h * w):
+                d = buf[q]
+                o = obs[q]
+                if d < _EMPTY:
+                    n_drawn += 1
+                    if o > 0 and abs(d - o) < threshold:
+                        n_in += 1
+            inliers[p] = n_in
+            drawn[p] = n_drawn
+
+
+@njit(fastmath=_EXACT, error_model="numpy", cache=True, inline="always")
+def _pose_terms(T):
+    """The rotation and translation entries of ``T`` and the optical centre in the object frame."""
+    r00, r01, r02, t0 = T[0, 0], T[0, 1], T[0, 2], T[0, 3]
+    r10, r11, r12, t1 = T[1, 0], T[1, 1], T[1, 2], T[1, 3]
+    r20, r21, r22, t2 = T[2, 0], T[2, 1], T[2, 2], T[2, 3]
+    ex = -(r00 * t0 + r10 * t1 + r20 * t2)  # -R^T t
+    ey = -(r01 * t0 + r11 * t1 + r21 * t2)
+    ez = -(r02 * t0 + r12 * t1 + r22 * t2)
+    return r00, r01, r02, t0, r10, r11, r12, t1, r20, r21, r22, t2, ex, ey, ez
+
+
+@njit(fastmath=_EXACT, error_model="numpy", cache=True)
+def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, code, z0s, gcs, grs):
+    """Z-buffer one pose ``T (4, 4) float32`` into the scratch image ``buf`` (numba).
+
+    ``buf`` holds ``h * w`` pixels (plus slack) of the RoI, row-major; empty
+    pixels are above :data:`_EMPTY` afterwards.
+    """
+    buf[:] = _FAR
     if not _sphere_visible(sphere, T, intr, window):
-        flat[:] = 0.0
         return
-    flat[:] = _FAR
-    w = img.shape[1]
-    _setup_splats(packed, T, intr, window, w, splats_i, splats_f, counts)
-    _rasterise_1(splats_i[0], splats_f[0], counts[0], w, flat)
-    _rasterise_2(splats_i[1], splats_f[1], counts[1], w, flat)
-    _rasterise_3(splats_i[2], splats_f[2], counts[2], w, flat)
-    _rasterise_4(splats_i[3], splats_f[3], counts[3], w, flat)
-    _rasterise(splats_i[4], splats_f[4], counts[4], w, flat)
-    zero = np.float32(0.0)
-    for k in range(flat.size):
-        flat[k] = flat[k] if flat[k] < _FAR else zero
+    terms = _pose_terms(T)
+    ex, ey, ez = terms[12], terms[13], terms[14]
+    e_norm = math.sqrt(ex * ex + ey * ey + ez * ez)
+    for k in range(cones.shape[0]):
+        bound = cones[k, 0] * ex + cones[k, 1] * ey + cones[k, 2] * ez
+        if bound + cones[k, 3] * e_norm - cones[k, 4] < 0:
+            continue  # every point of the block faces away
+        s, e = starts[k], starts[k + 1]
+        _setup_splats(soa, s, e, T, intr, window, w, code, z0s)
+        _setup_slopes(soa, s, e, T, intr, gcs, grs)
+        _rasterise(e - s, w, code, z0s, gcs, grs, buf)
 
 
-@njit(fastmath=True, error_model="numpy", cache=True)
+@njit(fastmath=_EXACT, error_model="numpy", cache=True)
 def _sphere_visible(sphere, T, intr, window):
     """Whether the model's bounding sphere can reach the RoI for pose ``T`` (numba)."""
     cx_o, cy_o, cz_o, rad = sphere[0], sphere[1], sphere[2], sphere[3]
@@ -543,167 +752,146 @@ def _sphere_visible(sphere, T, intr, window):
     return u_hi > window[0] - 1 and u_lo < window[1] and v_hi > window[2] - 1 and v_lo < window[3]
 
 
-@njit(fastmath=True, error_model="numpy", cache=True)
-def _setup_splats(packed, T, intr, window, w, splats_i, splats_f, counts):
-    """Project, cull and clip every point for pose ``T`` into size buckets (numba).
+@njit(fastmath=_EXACT, error_model="numpy", cache=True)
+def _setup_splats(soa, s, e, T, intr, window, w, code, z0s):
+    """Project, cull and clip points ``s:e`` for pose ``T`` (numba; branch-free, vectorised).
 
-    Splat ``j`` of bucket ``b`` covers ``splats_i[b, j, 2]`` rows of
-    ``splats_i[b, j, 1]`` pixels from the flat image index ``splats_i[b, j, 0]``,
-    with depth ``z0 + gc * dc + gr * dr`` at offset ``(dr, dc)`` where
-    ``splats_f[b, j] = (z0, gc, gr)``. Buckets ``0 .. _N_WIDTHS - 1`` hold the
-    splats ``b + 1`` pixels wide, the last one all wider ones; ``counts[b]`` is the
-    number of splats in bucket ``b``. Grouping by width lets the rasteriser unroll
-    its column loop and keeps its branches predictable.
+    Splat ``j`` (point ``s + j``) covers ``n_r`` rows of ``n_c`` pixels from the
+    flat scratch index ``b``, coded as ``code[j] = b << 10 | n_r << 5 | n_c``
+    (``n_r = 0``: nothing to draw), with depth ``z0s[j] + g_c * dc + g_r * dr``
+    at offset ``(dr, dc)``; :func:`_setup_slopes` gives ``g_c, g_r``. Only two
+    arrays are written, so that the compiler can prove the loop safe to vectorise.
     """
-    r00, r01, r02, t0 = T[0, 0], T[0, 1], T[0, 2], T[0, 3]
-    r10, r11, r12, t1 = T[1, 0], T[1, 1], T[1, 2], T[1, 3]
-    r20, r21, r22, t2 = T[2, 0], T[2, 1], T[2, 2], T[2, 3]
-    # Optical centre in the object frame, -R^T t, for the back-face test.
-    ex = -(r00 * t0 + r10 * t1 + r20 * t2)
-    ey = -(r01 * t0 + r11 * t1 + r21 * t2)
-    ez = -(r02 * t0 + r12 * t1 + r22 * t2)
+    r00, r01, r02, t0, r10, r11, r12, t1, r20, r21, r22, t2, ex, ey, ez = _pose_terms(T)
     fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
-    col_lo, col_hi, row_lo, row_hi = window[0], window[1], window[2], window[3]
-    x0, y0 = window[4], window[5]
+    col_lo, col_hi = np.float32(window[0]), np.float32(window[1])
+    row_lo, row_hi = np.float32(window[2]), np.float32(window[3])
+    x0, y0, wf = np.float32(window[4]), np.float32(window[5]), np.float32(w)
     inv_fx, inv_fy = np.float32(1.0) / fx, np.float32(1.0) / fy
     cap_u, cap_v = _MAX_SLOPE * inv_fx, _MAX_SLOPE * inv_fy
-    half, zero = np.float32(0.5), np.float32(0.0)
+    one, half, zero = np.float32(1.0), np.float32(0.5), np.float32(0.0)
+    far_px = np.float32(1e6)  # projections are clamped here, so that they convert to int32
     max_side = np.float32(MAX_SPLAT_PIXELS)
-    counts[:] = 0
-    for i in range(packed.shape[0]):
-        nx, ny, nz = packed[i, 3], packed[i, 4], packed[i, 5]
-        facing = nx * ex + ny * ey + nz * ez - packed[i, 6]  # n . (eye - p)
-        if facing < zero:
-            continue
-        px, py, pz = packed[i, 0], packed[i, 1], packed[i, 2]
+    for j in range(e - s):
+        i = s + j
+        px, py, pz = soa[0, i], soa[1, i], soa[2, i]
+        nx, ny, nz = soa[3, i], soa[4, i], soa[5, i]
+        facing = nx * ex + ny * ey + nz * ez - soa[6, i]  # n . (eye - p)
         z = r20 * px + r21 * py + r22 * pz + t2
-        if z < _MIN_DEPTH:
-            continue
-        # One division gives both 1 / z and z^2 / facing (facing >= 1e-12 here, so
-        # that a zero normal, never culled, still projects correctly).
+        front = (facing >= zero) & (z >= _MIN_DEPTH)
+        # One division gives both 1 / z and z^2 / facing (facing >= 1e-12, so that a
+        # zero normal, never culled, still projects correctly).
         facing = max(facing, np.float32(1e-12))
-        inv = np.float32(1.0) / (z * facing)
+        z = max(z, _MIN_DEPTH)
+        inv = one / (z * facing)
         iz = facing * inv
         u = fx * (r00 * px + r01 * py + r02 * pz + t0) * iz + cx
         v = fy * (r10 * px + r11 * py + r12 * pz + t1) * iz + cy
-        side = np.float32(2.0) * packed[i, 7] * iz
+        u = min(max(u, -far_px), far_px)
+        v = min(max(v, -far_px), far_px)
+        side = np.float32(2.0) * soa[7, i] * iz
         # Bounding box of the splat's disc seen along z: its half-width along image
         # x is radius * sqrt(1 - n_x^2) for the camera-frame normal n, and along y
         # radius * sqrt(1 - n_y^2), so that surfaces seen obliquely stay thin.
         n_x = r00 * nx + r01 * ny + r02 * nz
         n_y = r10 * nx + r11 * ny + r12 * nz
-        thin_c = math.sqrt(max(np.float32(1.0) - n_x * n_x, _MIN_FORESHORTENING))
-        thin_r = math.sqrt(max(np.float32(1.0) - n_y * n_y, _MIN_FORESHORTENING))
+        thin_c = math.sqrt(max(one - n_x * n_x, _MIN_FORESHORTENING))
+        thin_r = math.sqrt(max(one - n_y * n_y, _MIN_FORESHORTENING))
         size_c = np.ceil(min(fx * side * thin_c, max_side))
         size_r = np.ceil(min(fy * side * thin_r, max_side))
-        n_c, n_r = int(size_c), int(size_r)
-        c0 = int(np.floor(u - half * size_c + np.float32(1.0)))  # round(u - (n_c - 1) / 2)
-        r0 = int(np.floor(v - half * size_r + np.float32(1.0)))
-        c_start, c_stop = max(c0, col_lo), min(c0 + n_c, col_hi)
-        r_start, r_stop = max(r0, row_lo), min(r0 + n_r, row_hi)
-        if c_start >= c_stop or r_start >= r_stop:
-            continue
+        c0 = np.floor(u - half * size_c + one)  # round(u - (n_c - 1) / 2)
+        r0 = np.floor(v - half * size_r + one)
+        c_start, c_stop = max(c0, col_lo), min(c0 + size_c, col_hi)
+        r_start, r_stop = max(r0, row_lo), min(r0 + size_r, row_hi)
+        n_c, n_r = c_stop - c_start, r_stop - r_start
+        drawn = front & (n_c > zero) & (n_r > zero)
+        n_c = n_c if drawn else zero
+        n_r = n_r if drawn else zero
+        b = max((r_start - y0) * wf + (c_start - x0), zero)
+        code[j] = (np.int32(b) << 10) | (np.int32(n_r) << 5) | np.int32(n_c)
         # Tangent plane n_cam . X = n . (p - eye): dz/du = z^2 n_x / (fx * facing).
         k = z * z * z * inv
         g_c = min(max(n_x * k * inv_fx, -cap_u * z), cap_u * z)
         g_r = min(max(n_y * k * inv_fy, -cap_v * z), cap_v * z)
-        n_c, n_r = c_stop - c_start, r_stop - r_start
-        bucket = min(n_c, _N_WIDTHS + 1) - 1
-        j = counts[bucket]
-        counts[bucket] = j + 1
-        splats_i[bucket, j, 0] = (r_start - y0) * w + (c_start - x0)
-        splats_i[bucket, j, 1] = n_c
-        splats_i[bucket, j, 2] = n_r
-        dc, dr = np.float32(c_start) - u, np.float32(r_start) - v
-        splats_f[bucket, j, 0] = z + g_c * dc + g_r * dr
-        splats_f[bucket, j, 1] = g_c
-        splats_f[bucket, j, 2] = g_r
+        z0s[j] = z + g_c * (c_start - u) + g_r * (r_start - v)
 
 
-@njit(fastmath=True, error_model="numpy", cache=True)
-def _rasterise_1(splats_i, splats_f, n, w, flat):
-    """Z-buffer ``n`` splats one pixel wide into the flat ``(h * w)`` image (numba)."""
-    for j in range(n):
-        b, n_r = splats_i[j, 0], splats_i[j, 2]
-        z0, g_r = splats_f[j, 0], splats_f[j, 2]
-        for _ in range(n_r):
-            flat[b] = min(flat[b], z0)
-            b += w
-            z0 += g_r
+@njit(fastmath=_EXACT, error_model="numpy", cache=True)
+def _setup_slopes(soa, s, e, T, intr, gcs, grs):
+    """Depth slopes ``(g_c, g_r)`` per pixel of the splats of points ``s:e`` (numba, vectorised).
 
-
-@njit(fastmath=True, error_model="numpy", cache=True)
-def _rasterise_2(splats_i, splats_f, n, w, flat):
-    """Z-buffer ``n`` splats two pixels wide into the flat ``(h * w)`` image (numba)."""
-    for j in range(n):
-        b, n_r = splats_i[j, 0], splats_i[j, 2]
-        z0, g_c, g_r = splats_f[j, 0], splats_f[j, 1], splats_f[j, 2]
-        for _ in range(n_r):
-            flat[b] = min(flat[b], z0)
-            flat[b + 1] = min(flat[b + 1], z0 + g_c)
-            b += w
-            z0 += g_r
-
-
-@njit(fastmath=True, error_model="numpy", cache=True)
-def _rasterise_3(splats_i, splats_f, n, w, flat):
-    """Z-buffer ``n`` splats three pixels wide into the flat ``(h * w)`` image (numba)."""
-    for j in range(n):
-        b, n_r = splats_i[j, 0], splats_i[j, 2]
-        z0, g_c, g_r = splats_f[j, 0], splats_f[j, 1], splats_f[j, 2]
-        for _ in range(n_r):
-            flat[b] = min(flat[b], z0)
-            flat[b + 1] = min(flat[b + 1], z0 + g_c)
-            flat[b + 2] = min(flat[b + 2], z0 + g_c + g_c)
-            b += w
-            z0 += g_r
-
-
-@njit(fastmath=True, error_model="numpy", cache=True)
-def _rasterise_4(splats_i, splats_f, n, w, flat):
-    """Z-buffer ``n`` splats four pixels wide into the flat ``(h * w)`` image (numba)."""
-    for j in range(n):
-        b, n_r = splats_i[j, 0], splats_i[j, 2]
-        z0, g_c, g_r = splats_f[j, 0], splats_f[j, 1], splats_f[j, 2]
-        for _ in range(n_r):
-            flat[b] = min(flat[b], z0)
-            flat[b + 1] = min(flat[b + 1], z0 + g_c)
-            flat[b + 2] = min(flat[b + 2], z0 + g_c + g_c)
-            flat[b + 3] = min(flat[b + 3], z0 + g_c + g_c + g_c)
-            b += w
-            z0 += g_r
-
-
-@njit(fastmath=True, error_model="numpy", cache=True)
-def _rasterise(splats_i, splats_f, n, w, flat):
-    """Z-buffer ``n`` splats of any size into the flat ``(h * w)`` image (numba).
-
-    Used for the splats wider than ``_N_WIDTHS`` pixels (poses near the camera,
-    coarse models). Rows are written four pixels at a time: LLVM compiles short
-    loops of variable length poorly (about three times slower per pixel).
+    The same values as in :func:`_setup_splats`, recomputed in a second loop with
+    two outputs only, so that both loops vectorise.
     """
+    r00, r01, r02, t0, r10, r11, r12, t1, r20, r21, r22, t2, ex, ey, ez = _pose_terms(T)
+    inv_fx, inv_fy = np.float32(1.0) / intr[0], np.float32(1.0) / intr[1]
+    cap_u, cap_v = _MAX_SLOPE * inv_fx, _MAX_SLOPE * inv_fy
+    for j in range(e - s):
+        i = s + j
+        px, py, pz = soa[0, i], soa[1, i], soa[2, i]
+        nx, ny, nz = soa[3, i], soa[4, i], soa[5, i]
+        facing = max(nx * ex + ny * ey + nz * ez - soa[6, i], np.float32(1e-12))
+        z = max(r20 * px + r21 * py + r22 * pz + t2, _MIN_DEPTH)
+        k = z * z / facing
+        n_x = r00 * nx + r01 * ny + r02 * nz
+        n_y = r10 * nx + r11 * ny + r12 * nz
+        gcs[j] = min(max(n_x * k * inv_fx, -cap_u * z), cap_u * z)
+        grs[j] = min(max(n_y * k * inv_fy, -cap_v * z), cap_v * z)
+
+
+@njit(fastmath=_EXACT, error_model="numpy", cache=True)
+def _rasterise(n, w, code, z0s, gcs, grs, buf):
+    """Z-buffer ``n`` coded splats into the flat scratch image ``buf`` (numba).
+
+    Rows are written four pixels at a time; lanes past a splat's width carry
+    :data:`_FAR` and so leave the pixels they touch as they were (the scratch
+    image has slack at its end for the last row). Indices are unsigned, so that
+    no negative-index wraparound is compiled in.
+    """
+    wu = numba.uint64(w)
+    one, two, three, four = numba.uint64(1), numba.uint64(2), numba.uint64(3), numba.uint64(4)
     for j in range(n):
-        b, n_c, n_r = splats_i[j, 0], splats_i[j, 1], splats_i[j, 2]
-        z0, g_c, g_r = splats_f[j, 0], splats_f[j, 1], splats_f[j, 2]
-        g_c2, g_c3, g_c4 = g_c + g_c, g_c + g_c + g_c, g_c + g_c + g_c + g_c
-        for _ in range(n_r):
-            c, zc = b, z0
-            stop = b + n_c
-            while c + 4 <= stop:
-                flat[c] = min(flat[c], zc)
-                flat[c + 1] = min(flat[c + 1], zc + g_c)
-                flat[c + 2] = min(flat[c + 2], zc + g_c2)
-                flat[c + 3] = min(flat[c + 3], zc + g_c3)
-                c += 4
-                zc += g_c4
-            if c < stop:
-                flat[c] = min(flat[c], zc)
-            if c + 1 < stop:
-                flat[c + 1] = min(flat[c + 1], zc + g_c)
-            if c + 2 < stop:
-                flat[c + 2] = min(flat[c + 2], zc + g_c2)
-            b += w
-            z0 += g_r
+        c = code[j]
+        n_r = (c >> 5) & 31
+        if n_r == 0:
+            continue
+        n_c = c & 31
+        b = numba.uint64(c >> 10)
+        z0, g_c, g_r = z0s[j], gcs[j], grs[j]
+        if n_c <= 4 and n_r <= 4:
+            z1 = z0 + g_c if n_c > 1 else _FAR
+            z2 = z0 + g_c + g_c if n_c > 2 else _FAR
+            z3 = z0 + g_c + g_c + g_c if n_c > 3 else _FAR
+            for r in range(4):
+                if r < n_r:
+                    a0, a1, a2, a3 = buf[b], buf[b + one], buf[b + two], buf[b + three]
+                    buf[b] = min(a0, z0)
+                    buf[b + one] = min(a1, z1)
+                    buf[b + two] = min(a2, z2)
+                    buf[b + three] = min(a3, z3)
+                b += wu
+                z0 += g_r
+                z1 += g_r
+                z2 += g_r
+                z3 += g_r
+        else:
+            g_c2, g_c3, g_c4 = g_c + g_c, g_c + g_c + g_c, g_c + g_c + g_c + g_c
+            for _ in range(n_r):
+                q, zq = b, z0
+                stop = b + numba.uint64(n_c)
+                while q + four <= stop:
+                    buf[q] = min(buf[q], zq)
+                    buf[q + one] = min(buf[q + one], zq + g_c)
+                    buf[q + two] = min(buf[q + two], zq + g_c2)
+                    buf[q + three] = min(buf[q + three], zq + g_c3)
+                    q += four
+                    zq += g_c4
+                left = stop - q
+                buf[q] = min(buf[q], zq if left > 0 else _FAR)
+                buf[q + one] = min(buf[q + one], zq + g_c if left > 1 else _FAR)
+                buf[q + two] = min(buf[q + two], zq + g_c2 if left > 2 else _FAR)
+                b += wu
+                z0 += g_r
 
 
 # ------------------------------------------------------------------ raycasting
