@@ -4,7 +4,8 @@ tracking.
 Usage: python benchmarks/bench_pose.py [--poses 50] [--track-frames 300] [--seed 0]
 
 - ``ms_per_iter``: rendering and scoring 625 particles in the RoI of an object about
-  0.7 m away (one iteration of Algorithm 1, resampling excluded), median;
+  0.7 m away (one iteration of Algorithm 1, resampling excluded, with
+  ``render_inliers`` as the particle filter calls it), median;
   ``peer_ms_per_iter`` the same with ``peer_numpy_render.py`` (vectorised numpy,
   one point per pixel) on the same poses; ``speedup`` = peer / ours.
 - ``register_success``: fraction of ``--poses`` random resting poses per built-in
@@ -42,7 +43,6 @@ from lifelong_manip.pose import (
     Tracker,
     TrackerConfig,
     add_s_distance,
-    count_inliers,
     pose_errors,
     roi_of_mask,
 )
@@ -50,7 +50,7 @@ from lifelong_manip.sim.objects import BUILTIN_OBJECTS, builtin_object, set_obje
 from lifelong_manip.sim.tasks import generate_tasks
 from lifelong_manip.sim.world import SimWorld
 from lifelong_manip.tsdf import TSDFVolume
-from lifelong_manip.tsdf.render import SplatModel, render_depth
+from lifelong_manip.tsdf.render import SplatModel, render_inliers
 from peer_numpy_render import render_and_score
 
 
@@ -67,10 +67,9 @@ def iteration_speed(world, rng, repeats=10):
     observed = np.where(mask, frame.depth, 0)[y0 : y0 + h, x0 : x0 + w].astype(np.float32)
     centre = frame.camera.depth_to_points(frame.depth, mask=mask).mean(axis=0)
     Ts = make_transform(random_rotations(625, rng), centre + rng.normal(0, 0.01, (625, 3)))
-    buf = np.empty((625, h, w), np.float32)
 
     def ours():
-        count_inliers(render_depth(model, Ts, frame.camera, roi, out=buf), observed, 0.01)
+        render_inliers(model, Ts, frame.camera, roi, observed, 0.01)
 
     def peer():
         render_and_score(model.points.astype(np.float64), Ts, frame.camera.K, roi, observed, 0.01)

@@ -85,6 +85,11 @@ def test_wrong_model_is_not_a_good_fit(scene):
     cube = trimesh.creation.box((0.03, 0.03, 0.03))
     result = ParticleFilter(FAST).estimate(cube, frame, mask, table, np.random.default_rng(1))
     assert result.inlier_ratio < 0.3
+    # Every search explained too little, so all the restarts ran; without restarts, one.
+    assert result.searches == FAST.n_restarts + 1 == 3
+    once = ParticleFilterConfig(n_particles=300, n_iterations=5, n_restarts=0)
+    result = ParticleFilter(once).estimate(cube, frame, mask, table, np.random.default_rng(1))
+    assert result.searches == 1
 
 
 def test_bad_input_gives_reasons(scene):
@@ -98,6 +103,10 @@ def test_bad_input_gives_reasons(scene):
         pf.estimate(model, frame, mask[:10], table, np.random.default_rng(0))
     with pytest.raises(ValueError, match="n_particles must be >= 2"):
         ParticleFilterConfig(n_particles=1)
+    with pytest.raises(ValueError, match="n_restarts must be >= 0"):
+        ParticleFilterConfig(n_restarts=-1)
+    with pytest.raises(ValueError, match=r"restart_below must be in \(0, 1\]"):
+        ParticleFilterConfig(restart_below=1.5)
 
 
 def test_pose_metrics():

@@ -43,6 +43,23 @@ class ParticleFilterConfig:
         Same for the rotation (rad, per axis of the rotation vector).
     init_offset : float
         Standard deviation (m) of the initial translation around the RoI's centroid.
+    init_depth : float
+        The initial translations are also pushed back along the viewing ray through
+        the centroid by a uniform ``[0, init_depth]`` times the model's radius: the
+        centroid of the visible surface lies in front of the object's centre (by up
+        to half its depth). 0 starts at the centroid as the paper writes.
+    n_restarts : int
+        Searches run again from a new start, at most this many times, while the best
+        hypothesis explains fewer than ``restart_below`` of the observed pixels; the
+        hypotheses of every search go to the rejection tests, best first. On noisy
+        simulated poses of the two boxes (the registration of
+        ``benchmarks/bench_pose.py``, 12 poses each), K = 40 registered 0.875 of them
+        without restarts, 0.958 with two, and 1.0 with two and ``init_depth`` 1 (on
+        another seed). A correct full-model pose explains about 0.99 of the pixels,
+        the wrong local optima 0.7 to 0.92. A search that succeeds at once costs
+        nothing more.
+    restart_below : float
+        Inlier ratio (inliers over observed RoI pixels) under which a search restarts.
     scene_voxel : float
         Voxel size (m) of the scene TSDF built for the rejection tests.
     free_margin : float
@@ -60,6 +77,9 @@ class ParticleFilterConfig:
     trans_sigma: tuple[float, float] = (0.04, 0.002)
     rot_sigma: tuple[float, float] = (float(np.deg2rad(25.0)), float(np.deg2rad(1.5)))
     init_offset: float = 0.01
+    init_depth: float = 1.0
+    n_restarts: int = 2
+    restart_below: float = 0.95
     scene_voxel: float = 0.005
     free_margin: float = 0.01
 
@@ -68,11 +88,15 @@ class ParticleFilterConfig:
             raise ValueError(f"n_particles must be >= 2, got {self.n_particles}")
         if self.n_iterations < 1:
             raise ValueError(f"n_iterations must be >= 1, got {self.n_iterations}")
+        if self.n_restarts < 0:
+            raise ValueError(f"n_restarts must be >= 0, got {self.n_restarts}")
+        if self.init_depth < 0:
+            raise ValueError(f"init_depth must be >= 0, got {self.init_depth}")
         if self.inlier_threshold <= 0:
             raise ValueError(f"inlier_threshold must be positive, got {self.inlier_threshold}")
         if not 0.0 <= self.elite_fraction < 1.0:
             raise ValueError(f"elite_fraction must be in [0, 1), got {self.elite_fraction}")
-        for name in ("beta_free", "beta_collide"):
+        for name in ("beta_free", "beta_collide", "restart_below"):
             value = getattr(self, name)
             if not 0.0 < value <= 1.0:
                 raise ValueError(f"{name} must be in (0, 1], got {value}")

@@ -5,15 +5,19 @@ Given a frame, the object's pixels (from segmentation) and the table plane:
 1. build a coarse scene TSDF of the frame around the object (for the rejection tests);
 2. the RoI is the object's pixel box grown by 30 %; the observed depth in it is
    kept on the object's pixels only (the table is filtered out);
-3. ``M`` particles start at the 3-D centroid of the RoI's points with rotations
-   uniform on SO(3);
+3. ``M`` particles start at the 3-D centroid of the RoI's points (pushed back
+   along the viewing ray by up to the model's radius, ``init_depth``) with
+   rotations uniform on SO(3);
 4. ``K`` times: diffuse every particle on SE(3) (Gaussian in the tangent space,
    about the model's centroid, narrowing over the iterations), render the model
    in the RoI for all particles (:func:`lifelong_manip.tsdf.render.render_inliers`),
    weigh each by its count of pixel inliers (``|rendered - observed| < d_thres``),
    then resample in proportion to the weights (systematic resampling, the best
    ``elite_fraction`` kept as they are); the best particle ever seen is kept, so
-   the answer never gets worse;
+   the answer never gets worse; while the best explains fewer than
+   ``restart_below`` of the observed pixels, steps 3 and 4 run again, at most
+   ``n_restarts`` times (an addition to the paper: a single search lands in a
+   wrong local optimum for about one box pose in eight);
 5. the particles, best first, are tested against the two rejection criteria:
    ``beta_free``, the fraction of the rendered points that lie in observed free
    space, and ``beta_collide``, the fraction below the table; the first one under
@@ -71,6 +75,9 @@ class PoseResult:
         Why there is no registration ("" when accepted).
     roi : (int, int, int, int)
         The RoI ``(x0, y0, w, h)`` used.
+    searches : int
+        Runs of the particle filter's loop (1 + the restarts taken; 0 when it did
+        not run).
     """
 
     accepted: bool
@@ -83,6 +90,7 @@ class PoseResult:
     seconds: float
     reason: str = ""
     roi: tuple[int, int, int, int] = (0, 0, 0, 0)
+    searches: int = 0
 
 
 def as_splat_model(model) -> SplatModel:
@@ -153,6 +161,48 @@ class ParticleFilter:
             scene.below_table_ratio(pts, table),
         )
 
+    def _search(self, splats, T_centre_obj, centroid, radius, camera, roi, observed, rng):
+        """One run of Algorithm 1's loop: start, then K rounds of diffuse-weigh-resample.
+
+        Returns the best weight ever seen, its particle, and the final particles
+        ``(M, 4, 4)`` (poses ``T_cam_centre`` of the model's centroid frame) with
+        their weights ``(M,)``.
+        """
+        cfg = self.config
+        M = cfg.n_particles
+        n_elite = int(round(cfg.elite_fraction * M))
+        # The visible surface lies in front of the object's centre: the start is
+        # pushed back along the viewing ray by up to init_depth of the model's radius.
+        ray = centroid / max(float(np.linalg.norm(centroid)), 1e-9)
+        back = rng.uniform(0.0, cfg.init_depth * radius, size=(M, 1))
+        t0 = centroid + back * ray + rng.normal(0.0, cfg.init_offset, size=(M, 3))
+        particles = make_transform(random_rotations(M, rng), t0)
+        keep = np.zeros(M, dtype=bool)  # elites skip the next diffusion
+        best_T, best_w = particles[0], -1
+        weights = np.zeros(M, dtype=np.int64)
+        for k in range(cfg.n_iterations):
+            sigma_t, sigma_r = cfg.sigmas(k)
+            xi = np.concatenate(
+                [rng.normal(0.0, sigma_t, (M, 3)), rng.normal(0.0, sigma_r, (M, 3))], axis=1
+            )
+            xi[keep] = 0.0
+            particles = particles @ se3_exp(xi)
+            weights, _ = render_inliers(
+                splats, particles @ T_centre_obj, camera, roi, observed, cfg.inlier_threshold
+            )
+            i = int(np.argmax(weights))
+            if weights[i] > best_w:
+                best_w, best_T = int(weights[i]), particles[i].copy()
+            if k == cfg.n_iterations - 1:
+                break
+            order = np.argsort(-weights, kind="stable")
+            draws = systematic_resample(weights, M - n_elite, rng)
+            index = np.concatenate([order[:n_elite], draws])
+            particles, weights = particles[index], weights[index]
+            keep = np.zeros(M, dtype=bool)
+            keep[:n_elite] = True
+        return best_w, best_T, particles, weights
+
     def estimate(
         self,
         model,
@@ -198,6 +248,8 @@ class ParticleFilter:
             raise ValueError(f"mask must have shape {frame.depth.shape}, got {mask.shape}")
         observed_px = mask.astype(bool) & frame.valid
 
+        searches = []
+
         def reject(reason: str, roi=(0, 0, 0, 0), weight=0, ratio=0.0, bf=0.0, bc=0.0):
             logger.info("no registration: %s", reason)
             return PoseResult(
@@ -211,6 +263,7 @@ class ParticleFilter:
                 time.perf_counter() - t_start,
                 reason,
                 roi,
+                len(searches),
             )
 
         n_observed = int(observed_px.sum())
@@ -240,44 +293,25 @@ class ParticleFilter:
         # the model about its centre; T_cam_obj = T_cam_centre @ T_centre_obj.
         model_centre = splats.points.mean(axis=0).astype(np.float64)
         T_centre_obj = make_transform(np.eye(3), -model_centre)
-        M = cfg.n_particles
-        n_elite = int(round(cfg.elite_fraction * M))
-        R0 = random_rotations(M, rng)
-        t0 = centroid + rng.normal(0.0, cfg.init_offset, size=(M, 3))
-        particles = make_transform(R0, t0)
-        keep = np.zeros(M, dtype=bool)  # elites skip the next diffusion
-        best_T, best_w = particles[0], -1
-        weights = np.zeros(M, dtype=np.int64)
-        for k in range(cfg.n_iterations):
-            sigma_t, sigma_r = cfg.sigmas(k)
-            xi = np.concatenate(
-                [rng.normal(0.0, sigma_t, (M, 3)), rng.normal(0.0, sigma_r, (M, 3))], axis=1
+        radius = float(np.max(np.linalg.norm(splats.points - model_centre, axis=1)))
+        # Restarts: a search whose best hypothesis explains too few of the observed
+        # pixels is run again from a new start; all searches' hypotheses go on to
+        # the rejection tests, best first.
+        for _ in range(cfg.n_restarts + 1):
+            searches.append(
+                self._search(splats, T_centre_obj, centroid, radius, camera, roi, observed, rng)
             )
-            xi[keep] = 0.0
-            particles = particles @ se3_exp(xi)
-            weights, _ = render_inliers(
-                splats, particles @ T_centre_obj, camera, roi, observed, cfg.inlier_threshold
-            )
-            i = int(np.argmax(weights))
-            if weights[i] > best_w:
-                best_w, best_T = int(weights[i]), particles[i].copy()
-            if k == cfg.n_iterations - 1:
+            if searches[-1][0] >= cfg.restart_below * n_roi:
                 break
-            order = np.argsort(-weights, kind="stable")
-            draws = systematic_resample(weights, M - n_elite, rng)
-            index = np.concatenate([order[:n_elite], draws])
-            particles, weights = particles[index], weights[index]
-            keep = np.zeros(M, dtype=bool)
-            keep[:n_elite] = True
-
-        # Candidates, best first: the best ever, then the final particles by weight.
+        best_w, best_T = max(((w, T) for w, T, _, _ in searches), key=lambda wt: wt[0])
+        particles = np.concatenate([p for _, _, p, _ in searches])
+        weights = np.concatenate([w for _, _, _, w in searches])
         order = np.argsort(-weights, kind="stable")
         candidates = np.concatenate([best_T[None], particles[order]])
         cand_w = np.concatenate([[best_w], weights[order]])
         if best_w <= 0:
             return reject("no hypothesis explains any observed pixel", roi)
         if scene is None:
-            radius = float(np.max(np.linalg.norm(splats.points - model_centre, axis=1)))
             c_world = camera.cam_to_world(centroid[None])[0]
             bounds = np.stack([c_world - radius - 0.05, c_world + radius + 0.05])
             scene = SceneTSDF.from_frame(frame, bounds_world=bounds, voxel_size=cfg.scene_voxel)
@@ -307,6 +341,7 @@ class ParticleFilter:
                         time.perf_counter() - t_start,
                         "",
                         roi,
+                        len(searches),
                     )
         weight, b_free, b_collide = first if first else (best_w, 0.0, 0.0)
         return reject(
