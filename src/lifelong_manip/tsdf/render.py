@@ -110,7 +110,7 @@ BLOCK_POINTS = 128
 """Most points per block of a :class:`SplatModel` (the unit of back-face culling)."""
 
 _NORMAL_BINS = 4  # per cube-map face and axis: 6 x 4 x 4 normal bins, cones of about 20 deg
-_MAX_PIXELS = 1 << 21  # splats are coded as (flat index << 10 | rows << 5 | columns) in int32
+_MAX_PIXELS = 1 << 24  # a splat's flat pixel index is kept in float32, exact below 2^24
 
 
 # --------------------------------------------------------------------- model
@@ -645,14 +645,9 @@ def _splat_poses(soa, starts, cones, sphere, Ts, intr, window, out, n_chunks):
         n_block = max(n_block, starts[k + 1] - starts[k])
     for chunk in prange(n_chunks):
         buf = np.empty(h * w + _PAD, np.float32)
-        code = np.empty(n_block, np.int32)
-        z0s = np.empty(n_block, np.float32)
-        gcs = np.empty(n_block, np.float32)
-        grs = np.empty(n_block, np.float32)
+        splats = np.empty(8 * n_block, np.float32)
         for p in range(chunk * n_poses // n_chunks, (chunk + 1) * n_poses // n_chunks):
-            _render_pose(
-                soa, starts, cones, sphere, Ts[p], intr, window, w, buf, code, z0s, gcs, grs
-            )
+            _render_pose(soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats)
             flat = out[p].reshape(h * w)
             zero = np.float32(0.0)
             for q in range(h * w):
@@ -673,14 +668,9 @@ def _splat_inliers(
         n_block = max(n_block, starts[k + 1] - starts[k])
     for chunk in prange(n_chunks):
         buf = np.empty(h * w + _PAD, np.float32)
-        code = np.empty(n_block, np.int32)
-        z0s = np.empty(n_block, np.float32)
-        gcs = np.empty(n_block, np.float32)
-        grs = np.empty(n_block, np.float32)
+        splats = np.empty(8 * n_block, np.float32)
         for p in range(chunk * n_poses // n_chunks, (chunk + 1) * n_poses // n_chunks):
-            _render_pose(
-                soa, starts, cones, sphere, Ts[p], intr, window, w, buf, code, z0s, gcs, grs
-            )
+            _render_pose(soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats)
             n_in = 0
             n_drawn = 0
             for q in range(h * w):
@@ -707,7 +697,7 @@ def _pose_terms(T):
 
 
 @njit(fastmath=_EXACT, error_model="numpy", cache=True)
-def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, code, z0s, gcs, grs):
+def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, splats):
     """Z-buffer one pose ``T (4, 4) float32`` into the scratch image ``buf`` (numba).
 
     ``buf`` holds ``h * w`` pixels (plus slack) of the RoI, row-major; empty
@@ -724,9 +714,8 @@ def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, code, z0s,
         if bound + cones[k, 3] * e_norm - cones[k, 4] < 0:
             continue  # every point of the block faces away
         s, e = starts[k], starts[k + 1]
-        _setup_splats(soa, s, e, T, intr, window, w, code, z0s)
-        _setup_slopes(soa, s, e, T, intr, gcs, grs)
-        _rasterise(e - s, w, code, z0s, gcs, grs, buf)
+        _setup_splats(soa, s, e, T, intr, window, w, splats)
+        _rasterise(e - s, w, splats, buf)
 
 
 @njit(fastmath=_EXACT, error_model="numpy", cache=True)
@@ -753,14 +742,15 @@ def _sphere_visible(sphere, T, intr, window):
 
 
 @njit(fastmath=_EXACT, error_model="numpy", cache=True)
-def _setup_splats(soa, s, e, T, intr, window, w, code, z0s):
+def _setup_splats(soa, s, e, T, intr, window, w, splats):
     """Project, cull and clip points ``s:e`` for pose ``T`` (numba; branch-free, vectorised).
 
-    Splat ``j`` (point ``s + j``) covers ``n_r`` rows of ``n_c`` pixels from the
-    flat scratch index ``b``, coded as ``code[j] = b << 10 | n_r << 5 | n_c``
-    (``n_r = 0``: nothing to draw), with depth ``z0s[j] + g_c * dc + g_r * dr``
-    at offset ``(dr, dc)``; :func:`_setup_slopes` gives ``g_c, g_r``. Only two
-    arrays are written, so that the compiler can prove the loop safe to vectorise.
+    Splat ``j`` (point ``s + j``) is ``splats[8 j : 8 j + 6] = (b, n_c, n_r, z0,
+    g_c, g_r)``: it covers ``n_r`` rows of ``n_c`` pixels from the flat scratch
+    index ``b`` (``n_r = 0``: nothing to draw), with depth ``z0 + g_c * dc + g_r *
+    dr`` at offset ``(dr, dc)``. All are float32 (the integers are exact below
+    2^24). One interleaved output array is what lets the compiler prove the loop
+    safe to vectorise.
     """
     r00, r01, r02, t0, r10, r11, r12, t1, r20, r21, r22, t2, ex, ey, ez = _pose_terms(T)
     fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
@@ -808,40 +798,22 @@ def _setup_splats(soa, s, e, T, intr, window, w, code, z0s):
         n_c = n_c if drawn else zero
         n_r = n_r if drawn else zero
         b = max((r_start - y0) * wf + (c_start - x0), zero)
-        code[j] = (np.int32(b) << 10) | (np.int32(n_r) << 5) | np.int32(n_c)
         # Tangent plane n_cam . X = n . (p - eye): dz/du = z^2 n_x / (fx * facing).
         k = z * z * z * inv
         g_c = min(max(n_x * k * inv_fx, -cap_u * z), cap_u * z)
         g_r = min(max(n_y * k * inv_fy, -cap_v * z), cap_v * z)
-        z0s[j] = z + g_c * (c_start - u) + g_r * (r_start - v)
+        o = 8 * j
+        splats[o] = b
+        splats[o + 1] = n_c
+        splats[o + 2] = n_r
+        splats[o + 3] = z + g_c * (c_start - u) + g_r * (r_start - v)
+        splats[o + 4] = g_c
+        splats[o + 5] = g_r
 
 
 @njit(fastmath=_EXACT, error_model="numpy", cache=True)
-def _setup_slopes(soa, s, e, T, intr, gcs, grs):
-    """Depth slopes ``(g_c, g_r)`` per pixel of the splats of points ``s:e`` (numba, vectorised).
-
-    The same values as in :func:`_setup_splats`, recomputed in a second loop with
-    two outputs only, so that both loops vectorise.
-    """
-    r00, r01, r02, t0, r10, r11, r12, t1, r20, r21, r22, t2, ex, ey, ez = _pose_terms(T)
-    inv_fx, inv_fy = np.float32(1.0) / intr[0], np.float32(1.0) / intr[1]
-    cap_u, cap_v = _MAX_SLOPE * inv_fx, _MAX_SLOPE * inv_fy
-    for j in range(e - s):
-        i = s + j
-        px, py, pz = soa[0, i], soa[1, i], soa[2, i]
-        nx, ny, nz = soa[3, i], soa[4, i], soa[5, i]
-        facing = max(nx * ex + ny * ey + nz * ez - soa[6, i], np.float32(1e-12))
-        z = max(r20 * px + r21 * py + r22 * pz + t2, _MIN_DEPTH)
-        k = z * z / facing
-        n_x = r00 * nx + r01 * ny + r02 * nz
-        n_y = r10 * nx + r11 * ny + r12 * nz
-        gcs[j] = min(max(n_x * k * inv_fx, -cap_u * z), cap_u * z)
-        grs[j] = min(max(n_y * k * inv_fy, -cap_v * z), cap_v * z)
-
-
-@njit(fastmath=_EXACT, error_model="numpy", cache=True)
-def _rasterise(n, w, code, z0s, gcs, grs, buf):
-    """Z-buffer ``n`` coded splats into the flat scratch image ``buf`` (numba).
+def _rasterise(n, w, splats, buf):
+    """Z-buffer ``n`` splats (from :func:`_setup_splats`) into the flat scratch image (numba).
 
     Rows are written four pixels at a time; lanes past a splat's width carry
     :data:`_FAR` and so leave the pixels they touch as they were (the scratch
@@ -851,13 +823,13 @@ def _rasterise(n, w, code, z0s, gcs, grs, buf):
     wu = numba.uint64(w)
     one, two, three, four = numba.uint64(1), numba.uint64(2), numba.uint64(3), numba.uint64(4)
     for j in range(n):
-        c = code[j]
-        n_r = (c >> 5) & 31
+        o = 8 * j
+        n_r = int(splats[o + 2])
         if n_r == 0:
             continue
-        n_c = c & 31
-        b = numba.uint64(c >> 10)
-        z0, g_c, g_r = z0s[j], gcs[j], grs[j]
+        n_c = int(splats[o + 1])
+        b = numba.uint64(splats[o])
+        z0, g_c, g_r = splats[o + 3], splats[o + 4], splats[o + 5]
         if n_c <= 4 and n_r <= 4:
             z1 = z0 + g_c if n_c > 1 else _FAR
             z2 = z0 + g_c + g_c if n_c > 2 else _FAR
