@@ -311,3 +311,35 @@ def test_round_trip_with_fractional_weights(tmp_path):
     again = TSDFVolume.load(vol.save(tmp_path / "w.tsdf"))
     assert again.weight.tobytes() == vol.weight.tobytes()
     assert again.tsdf.tobytes() == vol.tsdf.tobytes()
+
+
+def test_skip_carved_leaves_carved_blocks_and_fuses_the_rest():
+    views = _box_views(4)
+    vol = TSDFVolume.from_bounds(BOX_LO - 0.03, BOX_HI + 0.03, CFG)
+    for cam, depth, mask in views[:3]:
+        vol.integrate(depth, cam, cam.T_cam_world, mask=mask)
+    cam, depth, mask = views[3]
+    before = (vol.tsdf.copy(), vol.weight.copy(), vol.carved.copy())
+    vol.integrate(depth, cam, cam.T_cam_world, mask=mask, skip_carved=True)
+    # Blocks of 8^3 voxels that were carved through did not change at all ...
+    nx, ny, nz = vol.shape
+    full = [slice(0, (n // 8) * 8) for n in (nx, ny, nz)]
+    c = before[2][tuple(full)].reshape(nx // 8, 8, ny // 8, 8, nz // 8, 8)
+    carved_blocks = c.min(axis=(1, 3, 5)).astype(bool)
+    assert carved_blocks.sum() > 10
+    for arr, old in zip((vol.tsdf, vol.weight), before[:2], strict=True):
+        a = arr[tuple(full)].reshape(c.shape)
+        o = old[tuple(full)].reshape(c.shape)
+        np.testing.assert_array_equal(
+            a.transpose(0, 2, 4, 1, 3, 5)[carved_blocks],
+            o.transpose(0, 2, 4, 1, 3, 5)[carved_blocks],
+        )
+    # ... and everywhere else the update is the plain one.
+    ref = TSDFVolume.from_bounds(BOX_LO - 0.03, BOX_HI + 0.03, CFG)
+    for cam_, depth_, mask_ in views[:3]:
+        ref.integrate(depth_, cam_, cam_.T_cam_world, mask=mask_)
+    ref.integrate(depth, cam, cam.T_cam_world, mask=mask)
+    other = ~np.repeat(np.repeat(np.repeat(carved_blocks, 8, 0), 8, 1), 8, 2)
+    np.testing.assert_array_equal(vol.weight[tuple(full)][other], ref.weight[tuple(full)][other])
+    # The plain update did touch the carved blocks (their weights grew).
+    assert np.any(ref.weight[tuple(full)][~other] != vol.weight[tuple(full)][~other])

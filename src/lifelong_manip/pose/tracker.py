@@ -22,6 +22,7 @@ import logging
 import time
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from ..geometry.frame import RGBDFrame
@@ -187,14 +188,44 @@ class Tracker:
         """Fuse the frame at the tracked pose; object pixels are those inside the volume."""
         camera = frame.camera
         T_cam_obj = camera.T_cam_world @ self.T_world_obj
-        points = camera.backproject(frame.depth)  # camera frame, NaN where invalid
-        T_obj_cam = invert_transform(T_cam_obj)
-        local = points @ T_obj_cam[:3, :3].T + T_obj_cam[:3, 3]
         lo, hi = self.volume.bounds
-        with np.errstate(invalid="ignore"):
-            mask = np.all((local >= lo) & (local <= hi), axis=-1)
-        depth = frame.depth
+        depth = np.ascontiguousarray(frame.depth, dtype=np.float32)
+        mask = _pixels_in_box(
+            depth,
+            camera.fx,
+            camera.fy,
+            camera.cx,
+            camera.cy,
+            invert_transform(T_cam_obj),
+            np.asarray(lo, np.float64),
+            np.asarray(hi, np.float64),
+        )
         if exclude is not None:
             depth = np.where(exclude, 0.0, depth).astype(np.float32)
             mask &= ~exclude
-        self.volume.integrate(depth, camera, T_cam_obj, mask=mask, rgb=frame.rgb)
+        self.volume.integrate(depth, camera, T_cam_obj, mask=mask, rgb=frame.rgb, skip_carved=True)
+
+
+@nb.njit(parallel=True, cache=True)
+def _pixels_in_box(depth, fx, fy, cx, cy, T_obj_cam, lo, hi):
+    """Pixels whose back-projected point lies in the box ``[lo, hi]`` of the object frame.
+
+    ``depth (H, W) float32`` metres (0 = invalid, never inside); ``T_obj_cam (4, 4)``.
+    Returns ``(H, W) bool``.
+    """
+    height, width = depth.shape
+    mask = np.zeros((height, width), dtype=np.bool_)
+    R, t = T_obj_cam[:3, :3], T_obj_cam[:3, 3]
+    for v in nb.prange(height):
+        for u in range(width):
+            z = depth[v, u]
+            if not z > 0:
+                continue
+            x = (u - cx) / fx * z
+            y = (v - cy) / fy * z
+            inside = True
+            for a in range(3):
+                p = R[a, 0] * x + R[a, 1] * y + R[a, 2] * z + t[a]
+                inside = inside and lo[a] <= p <= hi[a]
+            mask[v, u] = inside
+    return mask

@@ -81,6 +81,16 @@ def _update_voxel(tsdf, weight, color, i, j, k, value, max_weight, rgb, v, u, us
             color[i, j, k, c] = np.uint8((color[i, j, k, c] * w + rgb[v, u, c]) / new_w + 0.5)
 
 
+@nb.njit(fastmath=True, cache=True, nogil=True)
+def _all_carved(carved, i0, i1, j0, j1, k0, k1):
+    for i in range(i0, i1):
+        for j in range(j0, j1):
+            for k in range(k0, k1):
+                if carved[i, j, k] == 0:
+                    return False
+    return True
+
+
 @nb.njit(parallel=True, fastmath=True, cache=True, nogil=True)
 def integrate_kernel(
     tsdf,
@@ -101,6 +111,7 @@ def integrate_kernel(
     truncation,
     max_weight,
     use_color,
+    skip_carved=False,
 ):
     """Fuse one depth image into the voxel arrays in place (numba, parallel over blocks).
 
@@ -135,6 +146,9 @@ def integrate_kernel(
         Colour image (ignored unless ``use_color``).
     truncation, max_weight : float
     use_color : bool
+    skip_carved : bool
+        Leave alone the blocks whose every voxel is already carved (known free
+        space), whatever this frame sees there.
 
     Returns
     -------
@@ -178,6 +192,8 @@ def integrate_kernel(
                         vmin, vmax = min(vmin, v), max(vmax, v)
         if zmax <= 1e-6:
             continue  # entirely behind the camera
+        if skip_carved and _all_carved(carved, i0, i1, j0, j1, k0, k1):
+            continue
         carve_all = False
         if zmin > 1e-6:
             pu0 = int(np.floor(umin + 0.5)) - 1

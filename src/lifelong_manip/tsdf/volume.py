@@ -332,6 +332,7 @@ class TSDFVolume:
         T_cam_obj: np.ndarray,
         mask: np.ndarray | None = None,
         rgb: np.ndarray | None = None,
+        skip_carved: bool = False,
     ) -> int:
         """Fuse a depth image seen from ``T_cam_obj``, carving free space.
 
@@ -353,6 +354,13 @@ class TSDFVolume:
             out of view): it only carves, and logs a warning.
         rgb : (H, W, 3) uint8, optional
             Colour, fused near the surface.
+        skip_carved : bool
+            Leave alone every block of ``8^3`` voxels that is already carved
+            through (known free space), whatever this frame sees there. Free space
+            stays free, which is right for a rigid object, and fusion is about
+            twice as fast once most of the volume is carved (the tracker's case,
+            measured mid-way through ``benchmarks/bench_pose.py``'s in-hand turn);
+            a pose error can then no longer write surface into carved space.
 
         Returns
         -------
@@ -416,6 +424,7 @@ class TSDFVolume:
                 self.truncation,
                 self.config.max_weight,
                 use_color,
+                bool(skip_carved),
             )
         )
 
