@@ -3,7 +3,7 @@
 from .config import ParticleFilterConfig
 from .metrics import add_distance, add_s_distance, pose_errors
 from .particle_filter import ParticleFilter, PoseResult, as_splat_model, rendered_points
-from .scoring import count_inliers, roi_of_mask, systematic_resample
+from .scoring import count_inliers, roi_of_mask, roi_of_pixels, systematic_resample
 from .tracker import Tracker, TrackerConfig, TrackResult
 
 __all__ = [
@@ -20,5 +20,6 @@ __all__ = [
     "count_inliers",
     "rendered_points",
     "roi_of_mask",
+    "roi_of_pixels",
     "systematic_resample",
 ]

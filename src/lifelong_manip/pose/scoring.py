@@ -5,7 +5,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-__all__ = ["count_inliers", "roi_of_mask", "systematic_resample"]
+__all__ = ["count_inliers", "roi_of_mask", "roi_of_pixels", "systematic_resample"]
 
 
 @nb.njit(parallel=True, fastmath=True, cache=True)
@@ -82,10 +82,27 @@ def roi_of_mask(
     v, u = np.nonzero(mask)
     if len(u) == 0:
         raise ValueError("the mask is empty: no region of interest")
+    return roi_of_pixels(u, v, margin, shape)
+
+
+def roi_of_pixels(
+    u: np.ndarray, v: np.ndarray, margin: float, shape: tuple[int, int]
+) -> tuple[int, int, int, int]:
+    """Box ``(x0, y0, w, h)`` of the pixels ``(u, v)`` (n,) grown by ``margin``, in the image.
+
+    Integer ``u, v`` are pixel indices; fractional ones (projections) are rounded
+    to the pixel that holds them. The box is clipped to ``shape = (H, W)``.
+    """
+    u = np.floor(np.asarray(u, dtype=np.float64) + 0.5)
+    v = np.floor(np.asarray(v, dtype=np.float64) + 0.5)
+    if len(u) == 0:
+        raise ValueError("no pixels: no region of interest")
     u0, u1, v0, v1 = u.min(), u.max() + 1, v.min(), v.max() + 1
     du, dv = margin * (u1 - u0), margin * (v1 - v0)
     x0 = int(max(np.floor(u0 - du), 0))
     y0 = int(max(np.floor(v0 - dv), 0))
     x1 = int(min(np.ceil(u1 + du), shape[1]))
     y1 = int(min(np.ceil(v1 + dv), shape[0]))
+    if x1 <= x0 or y1 <= y0:
+        raise ValueError(f"the pixels lie outside the {shape[1]} x {shape[0]} image")
     return x0, y0, x1 - x0, y1 - y0

@@ -27,10 +27,10 @@ import numpy as np
 
 from ..geometry.frame import RGBDFrame
 from ..geometry.se3 import invert_transform, make_transform, se3_exp
-from ..tsdf.render import SplatModel, render_depth, render_inliers
+from ..tsdf.render import SplatModel, render_inliers
 from ..tsdf.volume import TSDFVolume
 from .config import ParticleFilterConfig
-from .scoring import roi_of_mask, systematic_resample
+from .scoring import roi_of_pixels, systematic_resample
 
 __all__ = ["TrackResult", "Tracker", "TrackerConfig"]
 
@@ -147,11 +147,15 @@ class Tracker:
         particles = u @ self.particles @ centre @ se3_exp(xi) @ invert_transform(centre)
 
         T_cam_world = camera.T_cam_world
-        full = (0, 0, camera.width, camera.height)
-        silhouette = render_depth(self._model, T_cam_world @ predicted, camera, full)[0] > 0
-        if not silhouette.any():
+        # The RoI: the box of the model's points projected at the predicted pose (the
+        # silhouette's box, as every point projects inside the silhouette), grown.
+        T_cam_pred = T_cam_world @ predicted
+        uv, z = camera.project(self._model.points @ T_cam_pred[:3, :3].T + T_cam_pred[:3, 3])
+        seen = (z > 0) & (uv[:, 0] > -0.5) & (uv[:, 0] < camera.width - 0.5)
+        seen &= (uv[:, 1] > -0.5) & (uv[:, 1] < camera.height - 0.5)
+        if not seen.any():
             raise ValueError("the predicted pose puts the model out of the camera's view")
-        roi = roi_of_mask(silhouette, cfg.roi_margin, camera.shape)
+        roi = roi_of_pixels(uv[seen, 0], uv[seen, 1], cfg.roi_margin, camera.shape)
         x0, y0, w, h = roi
         observed = frame.depth.copy()
         if exclude is not None:

@@ -391,9 +391,11 @@ def _grid_downsample(
     cells = np.floor(scaled + 0.5).astype(np.int64)
     axis = np.argmax(np.abs(normals), axis=1)
     side = normals[np.arange(len(normals)), axis] > 0
-    keys = np.column_stack([2 * axis + side, cells])
-    _, inverse = np.unique(keys, axis=0, return_inverse=True)
-    inverse = inverse.ravel()
+    # One int64 key per (normal class, cell), ordered as the tuples are.
+    c = cells - cells.min(axis=0)
+    dims = c.max(axis=0) + 1
+    keys = (((2 * axis + side) * dims[0] + c[:, 0]) * dims[1] + c[:, 1]) * dims[2] + c[:, 2]
+    _, inverse = np.unique(keys, return_inverse=True)
     dist = np.linalg.norm(scaled - cells, axis=1)
     order = np.lexsort((np.arange(len(points)), dist, inverse))
     first = np.ones(len(order), dtype=bool)
@@ -644,15 +646,19 @@ def _splat_poses(soa, starts, cones, sphere, Ts, intr, window, out, n_chunks):
     for k in range(starts.shape[0] - 1):
         n_block = max(n_block, starts[k + 1] - starts[k])
     for chunk in prange(n_chunks):
-        buf = np.empty(h * w + _PAD, np.float32)
+        buf = np.full(h * w + _PAD, _FAR, np.float32)
         splats = np.empty(8 * n_block, np.float32)
+        dirty = np.zeros(2, np.int64)
+        zero = np.float32(0.0)
         for p in range(chunk * n_poses // n_chunks, (chunk + 1) * n_poses // n_chunks):
-            _render_pose(soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats)
+            _render_pose(soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats, dirty)
             flat = out[p].reshape(h * w)
-            zero = np.float32(0.0)
-            for q in range(h * w):
+            lo, hi = min(dirty[0], h * w), min(dirty[1], h * w)
+            flat[:lo] = zero
+            for q in range(lo, hi):
                 d = buf[q]
                 flat[q] = d if d < _EMPTY else zero
+            flat[max(hi, lo) :] = zero
 
 
 @njit(parallel=True, fastmath=_EXACT, error_model="numpy", cache=True)
@@ -667,13 +673,14 @@ def _splat_inliers(
     for k in range(starts.shape[0] - 1):
         n_block = max(n_block, starts[k + 1] - starts[k])
     for chunk in prange(n_chunks):
-        buf = np.empty(h * w + _PAD, np.float32)
+        buf = np.full(h * w + _PAD, _FAR, np.float32)
         splats = np.empty(8 * n_block, np.float32)
+        dirty = np.zeros(2, np.int64)
         for p in range(chunk * n_poses // n_chunks, (chunk + 1) * n_poses // n_chunks):
-            _render_pose(soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats)
+            _render_pose(soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats, dirty)
             n_in = 0
             n_drawn = 0
-            for q in range(h * w):
+            for q in range(dirty[0], min(dirty[1], h * w)):
                 d = buf[q]
                 o = obs[q]
                 if d < _EMPTY:
@@ -697,13 +704,16 @@ def _pose_terms(T):
 
 
 @njit(fastmath=_EXACT, error_model="numpy", cache=True)
-def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, splats):
+def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, splats, dirty):
     """Z-buffer one pose ``T (4, 4) float32`` into the scratch image ``buf`` (numba).
 
     ``buf`` holds ``h * w`` pixels (plus slack) of the RoI, row-major; empty
-    pixels are above :data:`_EMPTY` afterwards.
+    pixels are above :data:`_EMPTY` afterwards. ``dirty = [lo, hi)`` is the flat
+    range the previous pose drew into (reset here, so that only it is cleared) and
+    on return the range this pose drew into; outside it every pixel is empty.
     """
-    buf[:] = _FAR
+    buf[dirty[0] : dirty[1]] = _FAR
+    dirty[0], dirty[1] = buf.size, 0
     if not _sphere_visible(sphere, T, intr, window):
         return
     terms = _pose_terms(T)
@@ -715,7 +725,8 @@ def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, splats):
             continue  # every point of the block faces away
         s, e = starts[k], starts[k + 1]
         _setup_splats(soa, s, e, T, intr, window, w, splats)
-        _rasterise(e - s, w, splats, buf)
+        lo, hi = _rasterise(e - s, w, splats, buf)
+        dirty[0], dirty[1] = min(dirty[0], lo), max(dirty[1], hi)
 
 
 @njit(fastmath=_EXACT, error_model="numpy", cache=True)
@@ -815,6 +826,8 @@ def _setup_splats(soa, s, e, T, intr, window, w, splats):
 def _rasterise(n, w, splats, buf):
     """Z-buffer ``n`` splats (from :func:`_setup_splats`) into the flat scratch image (numba).
 
+    Returns the flat range ``[lo, hi)`` drawn into (``lo >= hi``: nothing drawn).
+
     Rows are written four pixels at a time; lanes past a splat's width carry
     :data:`_FAR` and so leave the pixels they touch as they were (the scratch
     image has slack at its end for the last row). Indices are unsigned, so that
@@ -822,13 +835,17 @@ def _rasterise(n, w, splats, buf):
     """
     wu = numba.uint64(w)
     one, two, three, four = numba.uint64(1), numba.uint64(2), numba.uint64(3), numba.uint64(4)
+    lo, hi = buf.size, 0
     for j in range(n):
         o = 8 * j
         n_r = int(splats[o + 2])
         if n_r == 0:
             continue
         n_c = int(splats[o + 1])
-        b = numba.uint64(splats[o])
+        start = int(splats[o])
+        lo = min(lo, start)
+        hi = max(hi, start + (n_r - 1) * w + n_c)
+        b = numba.uint64(start)
         z0, g_c, g_r = splats[o + 3], splats[o + 4], splats[o + 5]
         if n_c <= 4 and n_r <= 4:
             z1 = z0 + g_c if n_c > 1 else _FAR
@@ -864,6 +881,7 @@ def _rasterise(n, w, splats, buf):
                 buf[q + two] = min(buf[q + two], zq + g_c2 if left > 2 else _FAR)
                 b += wu
                 z0 += g_r
+    return lo, hi
 
 
 # ------------------------------------------------------------------ raycasting

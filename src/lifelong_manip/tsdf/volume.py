@@ -39,6 +39,7 @@ from ..geometry.frame import RGBDFrame
 from ..geometry.obb import OrientedBox
 from ..geometry.plane import Plane
 from .integrate import carving_depth, integrate_kernel, pixel_labels
+from .surface import zero_crossings
 
 __all__ = ["TSDFConfig", "TSDFVolume", "occluded_region_endpoints"]
 
@@ -219,7 +220,7 @@ class TSDFVolume:
 
         A crossing is counted between two neighbouring voxels along x, y or z that
         are both observed, both inside the truncation band and of opposite sign; its
-        position is linearly interpolated. Vectorised numpy.
+        position is linearly interpolated (numba: :mod:`lifelong_manip.tsdf.surface`).
 
         Returns
         -------
@@ -230,33 +231,10 @@ class TSDFVolume:
         colors : (n, 3) uint8
             RGB of the voxel nearer to the crossing.
         """
-        d, w = self.tsdf, self.weight
-        band = (w > 0) & (np.abs(d) < self.truncation)
-        pts, cols = [], []
-        for axis in range(3):
-            a = [slice(None)] * 3
-            b = [slice(None)] * 3
-            a[axis], b[axis] = slice(0, -1), slice(1, None)
-            a, b = tuple(a), tuple(b)
-            da, db = d[a], d[b]
-            hit = band[a] & band[b] & ((da > 0) != (db > 0))
-            idx = np.argwhere(hit)
-            if len(idx) == 0:
-                continue
-            va, vb = da[hit].astype(np.float64), db[hit].astype(np.float64)
-            t = va / (va - vb)
-            pos = idx.astype(np.float64)
-            pos[:, axis] += t
-            pts.append(pos)
-            near_a = t < 0.5
-            ia = tuple(idx.T)
-            ib = tuple((idx + np.eye(3, dtype=int)[axis]).T)
-            cols.append(np.where(near_a[:, None], self.color[ia], self.color[ib]))
-        if not pts:
+        grid, colors = zero_crossings(self.tsdf, self.weight, self.color, self.truncation)
+        if len(grid) == 0:
             empty = np.zeros((0, 3))
             return empty, empty.copy(), np.zeros((0, 3), np.uint8)
-        grid = np.concatenate(pts)
-        colors = np.concatenate(cols).astype(np.uint8)
         normals = self._gradient(grid)
         points = self.origin + self.voxel_size * grid
         return points, normals, colors
