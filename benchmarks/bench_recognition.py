@@ -22,7 +22,9 @@ Crops and features are cached as a recording ``.npz`` (layout in
   ``memory_mb_10k``: the stacked centres' size; ``rss_delta_mb_10k``: process
   RSS growth while building them. The curve over 1 .. 10,000 objects is printed.
 - ``extract_ms``: ms per 128 x 128 crop of the default extractor.
-- ``--calibrate``: also calibrate delta on another seed's recording (seed + 1000).
+- ``--calibrate``: also calibrate delta on another seed's recording (seed + 1000):
+  the delta of largest mean recall with mean precision >= 0.98 (how the default
+  delta was chosen; see ``lifelong_manip.recognition.recognizer.DEFAULT_DELTA``).
 
 The last line is one JSON object with these keys.
 """
@@ -41,7 +43,7 @@ import numpy as np
 
 from lifelong_manip.experiments import render_recording
 from lifelong_manip.recognition import (
-    ColorTextureExtractor,
+    LabHistogramExtractor,
     Recognizer,
     calibrate_delta,
     default_delta,
@@ -57,11 +59,12 @@ def _rss_mb() -> float:
 
 
 def recording(seed: int, views: int, cache: Path, extractor) -> object:
-    path = cache / f"recognition_seed{seed}_v{views}.npz"
+    # v2: crops rendered without pybullet's texture mix-up, masks from depth only
+    path = cache / f"recognition_v2_seed{seed}_v{views}.npz"
     if path.exists():
         rec = load_recording(path)
     else:
-        print(f"rendering the 55 tasks of seed {seed} (about 2 min) -> {path}")
+        print(f"rendering the 55 tasks of seed {seed} (1 to 2 min) -> {path}")
         rec = render_recording(seed, views=views)
     rec2 = rec.with_features(extractor)
     if rec2 is not rec or not path.exists():
@@ -69,7 +72,9 @@ def recording(seed: int, views: int, cache: Path, extractor) -> object:
     return rec2, path
 
 
-def speed(dim: int, rng: np.random.Generator, k: int = 64) -> tuple[list, float, float]:
+def speed(
+    dim: int, rng: np.random.Generator, delta: float, k: int = 64
+) -> tuple[list, float, float]:
     curve = []
     mem = rss = 0.0
     q = rng.normal(size=(8, dim)).astype(np.float32)
@@ -77,7 +82,7 @@ def speed(dim: int, rng: np.random.Generator, k: int = 64) -> tuple[list, float,
     for n in (1, 10, 100, 1000, 10000):
         before = _rss_mb()
         c = rng.normal(size=(n * k, dim)).astype(np.float32)
-        rec = Recognizer.from_arrays(range(n), c, np.repeat(np.arange(n), k), delta=0.03)
+        rec = Recognizer.from_arrays(range(n), c, np.repeat(np.arange(n), k), delta=delta)
         del c
         rss = _rss_mb() - before
         rec.query_features(q)
@@ -103,7 +108,7 @@ def main() -> None:
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
 
-    ex = ColorTextureExtractor()
+    ex = LabHistogramExtractor()
     delta = default_delta(ex)
     rec, path = recording(args.seed, args.views, args.cache, ex)
     crops = rec.query_crops[:32]
@@ -114,15 +119,16 @@ def main() -> None:
     result: dict = {"recording": str(path), "delta": delta, "k": 64, "extract_ms": extract_ms}
     if args.calibrate:
         cal, _ = recording(args.seed + 1000, args.views, args.cache, ex)
-        d, rows = calibrate_delta(cal, shuffles=10, criterion="f1")
+        d, rows = calibrate_delta(cal, shuffles=args.shuffles, criterion="precision")
         print(f"calibration (seed {args.seed + 1000}):")
         for r in rows:
             print(
                 f"  delta {r['delta']:.4f}  precision {r['precision']:.3f}  "
                 f"recall {r['recall']:.3f}"
             )
-        print(f"  -> delta {d} (best F1)")
+        print(f"  -> delta {d} (largest recall with precision >= 0.98)")
         result["calibrated_delta"] = d
+        result["calibration"] = [r for r in rows if r["delta"] == d][0]
 
     main_row = score_grid(rec, [64], [delta], args.shuffles, args.seed)[0]
     deltas = [round(delta * f, 4) for f in (0.5, 0.75, 1.0, 1.5)]
@@ -133,7 +139,7 @@ def main() -> None:
         cells = [r for r in table if r["k"] == k]
         print(f"{k:<10d}" + "".join(f"   {r['precision']:.3f}/{r['recall']:.3f}" for r in cells))
 
-    curve, mem, rss = speed(ex.dim, np.random.default_rng(args.seed))
+    curve, mem, rss = speed(ex.dim, np.random.default_rng(args.seed), delta)
     print("\nquery speed (8 rotations, extraction excluded), 64 centres per object:")
     for c in curve:
         print(

@@ -70,3 +70,75 @@ def test_resnet_without_torch():
             ResNet50Extractor()
     else:
         pytest.skip("torchvision is installed")
+
+
+# ---------------------------------------------------------------- Lab histogram (default)
+def test_lab_shape_dtype_norm_deterministic(make_object):
+    from lifelong_manip.recognition import LabHistogramExtractor
+
+    ex = LabHistogramExtractor()
+    assert isinstance(ex, FeatureExtractor)
+    assert ex.dim < ex.l_bins * ex.ab_bins**2  # out-of-gamut cells dropped
+    crops = np.stack([crop_object(*make_object(n)) for n in ("red_box", "blue_disc")])
+    f = ex.extract(crops)
+    assert f.shape == (2, ex.dim) and f.dtype == np.float32
+    np.testing.assert_allclose(np.linalg.norm(f, axis=1), 1.0, atol=1e-5)
+    assert np.all(f >= 0)
+    np.testing.assert_array_equal(f, ex.extract(crops))
+
+
+def test_lab_invariant_to_right_angle_turns(make_object):
+    from lifelong_manip.recognition import LabHistogramExtractor
+
+    ex = LabHistogramExtractor()
+    crop = crop_object(*make_object("green_bar"))
+    f = ex.extract(np.stack([crop, np.rot90(crop), np.rot90(crop, 2)]))
+    np.testing.assert_array_equal(f[0], f[1])  # same pixels, same histogram
+    np.testing.assert_array_equal(f[0], f[2])
+    assert ex.extract(crop_object(*make_object("green_bar"), size=64)[None]).shape == (1, ex.dim)
+
+
+def test_lab_same_object_nearer_than_others(make_object):
+    from lifelong_manip.recognition import LabHistogramExtractor
+
+    ex = LabHistogramExtractor()
+    feats = {
+        (n, s): ex.extract(crop_object(*make_object(n, s))[None])[0]
+        for n in ("red_box", "blue_disc", "green_bar", "yellow_box")
+        for s in (0, 1)
+    }
+    for n in ("red_box", "blue_disc", "green_bar", "yellow_box"):
+        own = 1 - feats[(n, 0)] @ feats[(n, 1)]
+        others = [1 - feats[(n, 0)] @ f for (m, _), f in feats.items() if m != n]
+        assert own < 0.5 * min(others)
+
+
+def test_lab_cap_counts_presence(make_object):
+    """With a cap, a colour's weight stops growing with its area."""
+    from lifelong_manip.recognition import LabHistogramExtractor
+
+    img = np.zeros((64, 64, 3), np.uint8)
+    img[8:56, 8:56] = (200, 30, 30)
+    img[8:16, 8:56] = (30, 60, 200)  # blue: 1/6 of the object
+    more_blue = img.copy()
+    more_blue[8:32, 8:56] = (30, 60, 200)  # blue: 1/2
+    capped = LabHistogramExtractor(cap=0.03).extract(np.stack([img, more_blue]))
+    plain = LabHistogramExtractor(cap=1.0).extract(np.stack([img, more_blue]))
+    assert 1 - capped[0] @ capped[1] < 1e-6 < 1 - plain[0] @ plain[1]
+
+
+def test_lab_errors():
+    from lifelong_manip.recognition import LabHistogramExtractor
+
+    ex = LabHistogramExtractor()
+    with pytest.raises(ValueError, match="all black"):
+        ex.extract(np.zeros((1, 128, 128, 3), np.uint8))
+    with pytest.raises(ValueError, match="shape"):
+        ex.extract(np.ones((2, 128, 128), np.uint8))
+    with pytest.raises(ValueError, match="uint8"):
+        ex.extract(np.ones((1, 128, 128, 3), np.float32))
+    with pytest.raises(ValueError, match="empty"):
+        ex.extract(np.ones((0, 128, 128, 3), np.uint8))
+    for bad in (dict(cap=0.0), dict(power=0.0), dict(ab_range=(200, 100)), dict(l_bins=0)):
+        with pytest.raises(ValueError):
+            LabHistogramExtractor(**bad)

@@ -2,7 +2,11 @@ import numpy as np
 import pytest
 
 from lifelong_manip.recognition import (
+    COLOR_TEXTURE_DELTA,
+    DEFAULT_DELTA,
+    RESNET_DELTA,
     ColorTextureExtractor,
+    LabHistogramExtractor,
     ObjectFeatures,
     Recognizer,
     crop_object,
@@ -11,9 +15,9 @@ from lifelong_manip.recognition import (
 )
 
 
-@pytest.fixture(scope="module")
-def extractor():
-    return ColorTextureExtractor()
+@pytest.fixture(scope="module", params=["lab", "color_texture"])
+def extractor(request):
+    return LabHistogramExtractor() if request.param == "lab" else ColorTextureExtractor()
 
 
 def _store(rec, extractor, make_object, names):
@@ -36,7 +40,13 @@ def test_rotated_copy_is_found(extractor, make_object, angle_steps):
     assert res.object_id == "bar"
     assert res.second_best_distance > 5 * res.distance
     if angle_steps == 2:  # exact: rotating back by 270 degrees gives the stored crop
-        assert res.distance < 1e-5 and res.rotation_index == 6
+        assert res.distance < 1e-5
+        # the reported rotation reproduces the stored feature (for a rotation-invariant
+        # descriptor every right-angle turn does; for the others only 270 degrees)
+        back = extractor.extract(rotations(turned)[[res.rotation_index]])[0]
+        assert 1 - back @ extractor.extract(crop[None])[0] < 1e-5
+        if isinstance(extractor, ColorTextureExtractor):
+            assert res.rotation_index == 6
 
 
 def test_novel_object(extractor, make_object):
@@ -108,3 +118,77 @@ def test_query_errors(extractor, make_object):
 def test_default_delta(extractor):
     assert Recognizer(extractor).delta == default_delta(extractor)
     assert default_delta(object()) == 0.15
+
+
+def _naive(features, ids, centers, owner, delta):
+    """Brute force over every object, written independently of the Recognizer."""
+    f = features / np.linalg.norm(features, axis=1, keepdims=True)
+    c = centers / np.linalg.norm(centers, axis=1, keepdims=True)
+    per_obj = []
+    for o in range(len(ids)):
+        sim = f @ c[owner == o].T  # (R, k_o)
+        per_obj.append((1 - sim.max(), int(np.unravel_index(sim.argmax(), sim.shape)[0])))
+    d = np.array([p[0] for p in per_obj])
+    best = int(np.argmin(d))
+    second = np.min(np.delete(d, best)) if len(ids) > 1 else np.inf
+    return (ids[best] if d[best] < delta else None), d[best], per_obj[best][1], second, ids[best]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_blocked_query_matches_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    n_obj, dim = 37, 12
+    owner = rng.integers(0, n_obj, size=300)
+    owner[:n_obj] = np.arange(n_obj)  # every object owns a centre
+    rng.shuffle(owner)  # rows not grouped by object
+    centers = rng.normal(size=(300, dim)).astype(np.float32)
+    ids = [f"obj{i}" for i in range(n_obj)]
+    rec = Recognizer.from_arrays(ids, centers, owner, delta=0.4)
+    rec.block = 7  # many blocks, the last one partial
+    for _ in range(5):
+        q = rng.normal(size=(8, dim)).astype(np.float32)
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+        res = rec.query_features(q)
+        found, dist, rot, second, nearest = _naive(q, ids, centers, owner, 0.4)
+        assert (res.object_id, res.rotation_index, res.nearest_id) == (found, rot, nearest)
+        assert res.distance == pytest.approx(dist, abs=1e-5)
+        assert res.second_best_distance == pytest.approx(second, abs=1e-5)
+    # a query equal to one stored centre finds it at distance 0
+    res = rec.query_features(centers[[5]] / np.linalg.norm(centers[5]))
+    assert res.object_id == ids[owner[5]] and res.distance < 1e-5
+
+
+def test_centers_of_and_remove_keep_others():
+    rng = np.random.default_rng(3)
+    rec = Recognizer(delta=0.1)
+    stored = {i: rng.random((i + 2, 6)) for i in range(4)}
+    for i, c in stored.items():
+        rec.set_object(i, c)
+    rec.remove(1)
+    for i in (0, 2, 3):
+        got = rec.centers_of(i)
+        np.testing.assert_allclose(
+            got, stored[i] / np.linalg.norm(stored[i], axis=1, keepdims=True), atol=1e-6
+        )
+        assert rec.query_features(got[:1]).object_id == i
+    with pytest.raises(KeyError):
+        rec.centers_of(1)
+
+
+def test_non_finite_inputs_rejected():
+    rec = Recognizer(delta=0.1)
+    with pytest.raises(ValueError, match="finite"):
+        rec.set_object("a", np.full((2, 4), np.nan))
+    rec.set_object("a", np.ones((2, 4)))
+    with pytest.raises(ValueError, match="finite"):
+        rec.query_features(np.full((8, 4), np.inf, np.float32))
+    with pytest.raises(ValueError, match="finite"):
+        Recognizer.from_arrays(["a"], np.full((1, 4), np.nan), np.zeros(1, int))
+
+
+def test_default_deltas():
+    assert default_delta(LabHistogramExtractor()) == DEFAULT_DELTA
+    assert default_delta(ColorTextureExtractor()) == COLOR_TEXTURE_DELTA
+    assert default_delta(object()) == RESNET_DELTA
+    assert Recognizer().delta == DEFAULT_DELTA
+    assert isinstance(Recognizer().extractor, LabHistogramExtractor)

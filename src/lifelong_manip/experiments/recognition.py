@@ -1,20 +1,25 @@
 """Simulated recordings for the recognition ablation (evaluation code: it drives the simulator).
 
-Lives in ``experiments/`` because it reads the simulator (task objects, and the
-simulator's segmentation as a fallback); the recognition package itself only
-sees crops.
+Lives in ``experiments/`` because it drives the simulator (it puts the task
+objects in place and knows which object each task is, for scoring); the
+recognition package itself only sees crops. Every crop's mask comes from the
+depth segmentation the robot uses (:func:`lifelong_manip.perception.segment_object`);
+the simulator's segmentation and poses are never read.
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 
 import numpy as np
+import pybullet as p
 
 from ..perception import find_table, segment_object
 from ..recognition.crop import crop_object
 from ..recognition.recording import Recording
 from ..sim.objects import builtin_object
+from ..sim.objects.bullet import set_object_pose
 from ..sim.tasks import Task, paper_protocol
 from ..sim.world import SimWorld
 
@@ -27,18 +32,25 @@ def render_recording(
     seed: int = 0,
     views: int = 8,
     size: int = 128,
-    ground_truth_masks: bool = False,
     other_face_fraction: float = 0.25,
+    tasks: Sequence[Task] | None = None,
 ) -> Recording:
-    """Render the paper's 55-task protocol for ``seed`` in the simulator.
+    """Render the paper's 55-task protocol for ``seed`` (or ``tasks``) in the simulator.
 
     Per task: the object is set up at its initial pose and the torso camera's
     noisy frame is the query; its mask comes from
-    :func:`lifelong_manip.perception.segment_object` (what the robot uses; the
-    simulator's segmentation if that fails or ``ground_truth_masks``). Then
-    ``views`` more frames stand in for the tracker's frames during manipulation:
-    the object turned to yaws spread over the full circle, a fraction
-    ``other_face_fraction`` of them on another resting face.
+    :func:`lifelong_manip.perception.segment_object` (depth only, what the
+    robot uses). Then ``views`` more frames stand in for the tracker's frames
+    during manipulation: the object turned to yaws spread over the full circle,
+    a fraction ``other_face_fraction`` of them on another resting face, each
+    segmented the same way.
+
+    Each object's body is created once and moved between shots (the others
+    wait at rest on the floor far outside the camera's view): pybullet's EGL
+    renderer mixes up textures of bodies created after a removal (a new body
+    can show the texture of an earlier one; bullet3 discussion 3419 / pull
+    request 4805), which made the crops of one object show another object's
+    print.
 
     Parameters
     ----------
@@ -48,17 +60,25 @@ def render_recording(
         Manipulation views per task V.
     size : int
         Crop side S.
-    ground_truth_masks : bool
-        Use the simulator's segmentation instead of the depth segmentation.
     other_face_fraction : float
         Fraction of the views on a random other face.
+    tasks : sequence of Task, optional
+        The tasks to render instead of ``paper_protocol(seed)`` (tests).
 
     Returns
     -------
     Recording
         Without features.
+
+    Raises
+    ------
+    RuntimeError
+        If the depth segmentation finds no object in a frame (the recording
+        would otherwise need the simulator's segmentation).
     """
-    tasks = paper_protocol(seed)
+    tasks = list(paper_protocol(seed) if tasks is None else tasks)
+    if not tasks:
+        raise ValueError("no task to render")
     names = tuple(sorted({t.object_name for t in tasks}))
     rng = np.random.default_rng(seed + 7919)
     world = SimWorld(with_robot=False)
@@ -66,25 +86,46 @@ def render_recording(
         workspace = world.layout.workspace()
         table = None
 
-        def shot(body: int) -> np.ndarray:
+        def shot(what: str) -> np.ndarray:
             nonlocal table
             frame = world.capture(rng)
-            mask = None
-            if not ground_truth_masks:
-                try:
-                    if table is None:
-                        table = find_table(frame, rng)
-                    mask = segment_object(frame, table, workspace=workspace)
-                except ValueError as err:
-                    logger.warning("depth segmentation failed (%s); using the simulator's", err)
-            if mask is None:
-                mask = world.sensor.render_perfect(world.client).segmentation == body
+            try:
+                if table is None:
+                    table = find_table(frame, rng)
+                mask = segment_object(frame, table, workspace=workspace)
+            except ValueError as err:
+                raise RuntimeError(f"depth segmentation failed on {what}: {err}") from err
             return crop_object(frame.rgb, mask, size=size)
+
+        assets = {name: builtin_object(name) for name in names}
+        world.clear_objects()
+        floor_z = float(
+            p.getBasePositionAndOrientation(
+                world.static_bodies["floor"], physicsClientId=world.client.id
+            )[0][2]
+        )
+
+        def parked(name: str) -> np.ndarray:
+            xy = (-20.0 - 2.0 * names.index(name), 20.0)
+            return assets[name].resting_pose(0, 0.0, np.asarray(xy), floor_z)
+
+        bodies = {name: world.add_object(assets[name], parked(name)) for name in names}
+        world.settle()
+
+        def place(view: Task, drop: float = 0.0) -> None:
+            T = view.pose(assets[view.object_name], table_z=0.0)
+            T[2, 3] += drop
+            set_object_pose(bodies[view.object_name], T, world.client.id)
 
         q_crops, v_crops = [], []
         for task in tasks:
-            asset = builtin_object(task.object_name)
-            q_crops.append(shot(world.setup_task(task, asset)))
+            asset = assets[task.object_name]
+            for name, body in bodies.items():
+                if name != task.object_name:
+                    set_object_pose(body, parked(name), world.client.id)
+            place(task, drop=0.001)  # from 1 mm, settled onto the table as in setup_task
+            world.settle()
+            q_crops.append(shot(f"the query of task {task.index}"))
             crops = []
             n_faces = len(asset.resting_rotations)
             for j in range(views):
@@ -92,8 +133,8 @@ def render_recording(
                 if n_faces > 1 and rng.random() < other_face_fraction:
                     face = int(rng.choice([f for f in range(n_faces) if f != task.face]))
                 yaw = task.yaw + 2 * np.pi * (j + 1) / (views + 1) + rng.normal(0, 0.1)
-                view = Task(task.index, task.object_name, face, float(yaw), task.xy)
-                crops.append(shot(world.setup_task(view, asset, settle=False)))
+                place(Task(task.index, task.object_name, face, float(yaw), task.xy))
+                crops.append(shot(f"view {j} of task {task.index}"))
             v_crops.append(np.stack(crops))
             logger.info("rendered task %d (%s)", task.index, task.object_name)
     finally:

@@ -9,8 +9,14 @@ from .ablation import SequenceScore, ablate, calibrate_delta, replay_sequence, s
 from .cli import add_ablate_parser
 from .clustering import ObjectFeatures
 from .crop import crop_object, object_pixels, rotations
-from .features import ColorTextureExtractor, FeatureExtractor, l2_normalize
+from .features import (
+    ColorTextureExtractor,
+    FeatureExtractor,
+    LabHistogramExtractor,
+    l2_normalize,
+)
 from .recognizer import (
+    COLOR_TEXTURE_DELTA,
     DEFAULT_DELTA,
     N_ROTATIONS,
     RESNET_DELTA,
@@ -22,11 +28,13 @@ from .recording import Recording, load_recording, save_recording
 from .resnet import ResNet50Extractor, find_resnet50_weights
 
 __all__ = [
+    "COLOR_TEXTURE_DELTA",
     "DEFAULT_DELTA",
     "N_ROTATIONS",
     "RESNET_DELTA",
     "ColorTextureExtractor",
     "FeatureExtractor",
+    "LabHistogramExtractor",
     "ObjectFeatures",
     "RecognitionResult",
     "Recognizer",

@@ -16,6 +16,13 @@ Definitions (Table II of the paper):
 - ``precision = TP / (queries answered with some record)`` (1.0 if none);
 - ``recall = TP / positives``.
 
+The paper counts true positives, false negatives (a handled object judged
+novel) and false positives (an object answered with another object's record)
+over its 55 tasks, and reports Table II's precision / recall from them. Here a
+handled object answered with the *wrong* record counts against precision (it is
+an answer, not a TP) and against recall (it is a positive, not a TP), so the
+recall is at most the paper's TP / (TP + FN).
+
 Both are computed per shuffle of the task order and averaged.
 """
 
@@ -29,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from .clustering import ObjectFeatures
-from .features import ColorTextureExtractor, FeatureExtractor
+from .features import FeatureExtractor, LabHistogramExtractor
 from .recognizer import Recognizer, default_delta
 from .recording import Recording, load_recording
 
@@ -209,7 +216,8 @@ def calibrate_delta(
     ``criterion="precision"``: the delta of largest mean recall with mean
     precision >= ``min_precision`` (ties: the middle of the plateau).
     ``criterion="f1"``: the delta of largest ``2 P R / (P + R)`` of the mean
-    precision P and recall R.
+    precision P and recall R. ``deltas`` default: 0.050 .. 0.120 by 0.005 (the
+    range that matters for :class:`~.features.LabHistogramExtractor`).
 
     Returns
     -------
@@ -226,7 +234,7 @@ def calibrate_delta(
     if criterion not in ("precision", "f1"):
         raise ValueError(f"criterion must be 'precision' or 'f1', got {criterion!r}")
     if deltas is None:
-        deltas = np.round(np.arange(0.005, 0.0801, 0.005), 4)
+        deltas = np.round(np.arange(0.05, 0.1201, 0.005), 4)
     rows = score_grid(rec, [k], deltas, shuffles, seed)
     if criterion == "f1":
         f1 = [
@@ -266,7 +274,7 @@ def ablate(
         Thresholds of the grid (default: 0.5, 0.75, 1 and 1.5 times the
         default delta).
     extractor : FeatureExtractor, optional
-        Default :class:`~.features.ColorTextureExtractor`; features stored in
+        Default :class:`~.features.LabHistogramExtractor`; features stored in
         the recording are used when they come from the same extractor.
     k, delta : optional
         The default operating point (``delta`` default: the extractor's).
@@ -279,7 +287,7 @@ def ablate(
         ``precision``, ``recall`` (at ``k``, ``delta``), ``k``, ``delta``,
         ``shuffles``, ``n_tasks`` and ``table2`` (rows of :func:`score_grid`).
     """
-    extractor = extractor or ColorTextureExtractor()
+    extractor = extractor or LabHistogramExtractor()
     delta = float(default_delta(extractor) if delta is None else delta)
     if deltas is None:
         deltas = [round(delta * f, 4) for f in (0.5, 0.75, 1.0, 1.5)]

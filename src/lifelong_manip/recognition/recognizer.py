@@ -9,9 +9,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from .crop import crop_object, rotations
-from .features import ColorTextureExtractor, FeatureExtractor, l2_normalize
+from .features import (
+    ColorTextureExtractor,
+    FeatureExtractor,
+    LabHistogramExtractor,
+    l2_normalize,
+)
 
 __all__ = [
+    "COLOR_TEXTURE_DELTA",
     "DEFAULT_DELTA",
     "RESNET_DELTA",
     "N_ROTATIONS",
@@ -26,22 +32,29 @@ logger = logging.getLogger(__name__)
 N_ROTATIONS = 8
 #: The paper's threshold on the cosine distance of ResNet50 (ImageNet) features.
 RESNET_DELTA = 0.15
-#: Threshold for :class:`~.features.ColorTextureExtractor` features (whose
-#: Hellinger-mapped histograms put views of one object much closer than
-#: ResNet50 features do). Calibrated with :func:`~.ablation.calibrate_delta`
-#: (``criterion="f1"``, K = 64, 10 shuffles) on a recording of the paper's
-#: 55-task protocol with seed 1000 (the benchmark uses seed 0): the delta of
-#: best F1 of mean precision and recall. Precision >= 0.98 is reached on that
-#: data only at delta ~0.002 (recall ~0.19): the simulated cracker and sugar
-#: boxes share blue/white and white panels that colour and texture statistics
-#: cannot tell apart. ``benchmarks/bench_recognition.py --calibrate`` reruns it.
-DEFAULT_DELTA = 0.03
+#: Threshold for the default :class:`~.features.LabHistogramExtractor` features.
+#: Calibrated with :func:`~.ablation.calibrate_delta` (``criterion="precision"``:
+#: the delta of largest mean recall whose mean precision is >= 0.98; K = 64,
+#: 30 shuffles, deltas 0.050 .. 0.120 by 0.005) on a recording of the paper's
+#: 55-task protocol with seed 1000, *not* the benchmark's seed 0, so that the
+#: benchmark's figures are not fitted to its own data. There: precision 1.000,
+#: recall 0.931 at 0.085; at 0.09 precision falls to 0.97 (a sugar box query
+#: matched to the bleach bottle's record, or the reverse: white and blue
+#: prints, which then merge). ``benchmarks/bench_recognition.py --calibrate``
+#: reruns it.
+DEFAULT_DELTA = 0.085
+#: Threshold of the earlier :class:`~.features.ColorTextureExtractor`
+#: (calibrated on a recording whose crops had texture mix-ups, see
+#: :mod:`lifelong_manip.experiments.recognition`).
+COLOR_TEXTURE_DELTA = 0.03
 
 
 def default_delta(extractor: FeatureExtractor) -> float:
     """The calibrated novelty threshold for an extractor (the paper's 0.15 for ResNet50)."""
-    if isinstance(extractor, ColorTextureExtractor):
+    if isinstance(extractor, LabHistogramExtractor):
         return DEFAULT_DELTA
+    if isinstance(extractor, ColorTextureExtractor):
+        return COLOR_TEXTURE_DELTA
     return RESNET_DELTA
 
 
@@ -80,14 +93,20 @@ class RecognitionResult:
 class Recognizer:
     """Remembered objects' cluster centres and the nearest-neighbour query.
 
-    All centres are kept in one stacked ``(M, D) float32`` array with the
-    owner of each row, so a query is one ``(8, D) x (D, M)`` matrix product
-    (10,000 objects x 64 centres is a few tens of ms).
+    All centres are kept in one stacked, C-contiguous ``(M, D) float32`` array,
+    each object's rows contiguous (object ``o`` owns rows ``starts[o] ..
+    starts[o] + counts[o] - 1``). A query is exhaustive and exact: one BLAS
+    product ``(R, D) x (D, m)`` per block of ``m`` centres (blocks keep the
+    ``(R, m)`` similarities in cache), the maximum over the R rotations per
+    centre, then the maximum per object with one ``np.maximum.reduceat`` over
+    the contiguous rows; no Python loop over objects. Its cost is reading the
+    ``M x D x 4`` bytes of centres once (10,000 objects x 64 centres x D = 96 is
+    246 MB, tens of ms).
 
     Parameters
     ----------
     extractor : FeatureExtractor, optional
-        Default :class:`~.features.ColorTextureExtractor`.
+        Default :class:`~.features.LabHistogramExtractor`.
     delta : float, optional
         Novelty threshold on the cosine distance; default
         :func:`default_delta` of the extractor.
@@ -98,6 +117,9 @@ class Recognizer:
         Side of the query crops (default the extractor's ``input_size``).
     """
 
+    #: Centres per block of the query's matrix product.
+    block = 32768
+
     def __init__(
         self,
         extractor: FeatureExtractor | None = None,
@@ -105,7 +127,7 @@ class Recognizer:
         k: int = 64,
         crop_size: int | None = None,
     ) -> None:
-        self.extractor = extractor if extractor is not None else ColorTextureExtractor()
+        self.extractor = extractor if extractor is not None else LabHistogramExtractor()
         self.delta = float(default_delta(self.extractor) if delta is None else delta)
         if not self.delta > 0:
             raise ValueError(f"delta must be > 0, got {self.delta}")
@@ -114,7 +136,8 @@ class Recognizer:
         self._ids: list[Hashable] = []
         self._index: dict[Hashable, int] = {}
         self._centers = np.zeros((0, 0), np.float32)
-        self._owner = np.zeros(0, np.int64)
+        self._counts = np.zeros(0, np.int64)
+        self._starts = np.zeros(0, np.int64)
 
     # ------------------------------------------------------------ building
     @classmethod
@@ -132,11 +155,17 @@ class Recognizer:
         ids : sequence of hashable, length O
             The objects' ids.
         centers : (M, D) float
-            All centres (re-normalised here).
+            All centres (re-normalised here; rows are regrouped by owner).
         owner : (M,) int
             Index into ``ids`` of each centre's object.
         **kwargs
             Passed to the constructor.
+
+        Raises
+        ------
+        ValueError
+            If the shapes disagree, ids repeat, ``owner`` does not index
+            ``ids``, an id owns no centre, or a centre is not finite.
         """
         rec = cls(**kwargs)
         centers = np.asarray(centers, dtype=np.float32)
@@ -150,39 +179,65 @@ class Recognizer:
             raise ValueError("ids must be unique")
         if len(owner) and (owner.min() < 0 or owner.max() >= len(ids)):
             raise ValueError(f"owner must index ids (0 <= owner < {len(ids)})")
-        if len(ids) and len(np.unique(owner)) != len(ids):
+        counts = np.bincount(owner, minlength=len(ids)).astype(np.int64)
+        if len(ids) and np.any(counts == 0):
             raise ValueError("every id must own at least one centre")
+        if not np.all(np.isfinite(centers)):
+            raise ValueError("centers must be finite")
+        if len(owner) > 1 and np.any(np.diff(owner) < 0):
+            order = np.argsort(owner, kind="stable")
+            centers = centers[order]
         rec._ids = ids
         rec._index = {i: n for n, i in enumerate(ids)}
-        rec._centers = l2_normalize(centers)
-        rec._owner = owner
+        rec._centers = np.ascontiguousarray(l2_normalize(centers))
+        rec._set_counts(counts)
         return rec
 
+    def _set_counts(self, counts: np.ndarray) -> None:
+        self._counts = np.asarray(counts, np.int64)
+        self._starts = np.concatenate([[0], np.cumsum(self._counts)[:-1]]).astype(np.int64)
+
     def set_object(self, object_id: Hashable, centers: np.ndarray) -> None:
-        """Add an object, or replace its centres ``(k, D) float``."""
-        c = l2_normalize(np.asarray(centers, dtype=np.float32))
+        """Add an object, or replace its centres ``(k, D) float``.
+
+        Raises
+        ------
+        ValueError
+            If ``centers`` is not ``(k >= 1, D)``, ``D`` differs from the stored
+            centres', or it is not finite.
+        """
+        c = np.asarray(centers, dtype=np.float32)
         if c.ndim != 2 or len(c) == 0:
             raise ValueError(f"centers must have shape (k >= 1, D), got {c.shape}")
         if len(self._centers) and c.shape[1] != self._centers.shape[1]:
             raise ValueError(f"centers have D={c.shape[1]}, expected {self._centers.shape[1]}")
+        if not np.all(np.isfinite(c)):
+            raise ValueError("centers must be finite")
+        c = l2_normalize(c)
         if object_id in self._index:
             self.remove(object_id)
         self._index[object_id] = len(self._ids)
         self._ids.append(object_id)
-        owner = np.full(len(c), self._index[object_id], np.int64)
         base = self._centers if len(self._centers) else np.zeros((0, c.shape[1]), np.float32)
-        self._centers = np.concatenate([base, c])
-        self._owner = np.concatenate([self._owner, owner])
+        self._centers = np.ascontiguousarray(np.concatenate([base, c]))
+        self._set_counts(np.append(self._counts, len(c)))
 
     def remove(self, object_id: Hashable) -> None:
-        """Forget an object."""
+        """Forget an object.
+
+        Raises
+        ------
+        KeyError
+            If the object is unknown.
+        """
         if object_id not in self._index:
             raise KeyError(f"unknown object {object_id!r}")
         n = self._index.pop(object_id)
-        keep = self._owner != n
-        self._centers = self._centers[keep]
-        owner = self._owner[keep]
-        self._owner = owner - (owner > n)
+        s, c = int(self._starts[n]), int(self._counts[n])
+        self._centers = np.ascontiguousarray(
+            np.concatenate([self._centers[:s], self._centers[s + c :]])
+        )
+        self._set_counts(np.delete(self._counts, n))
         del self._ids[n]
         self._index = {i: j for j, i in enumerate(self._ids)}
 
@@ -196,10 +251,24 @@ class Recognizer:
         """Number of stacked centres M."""
         return len(self._centers)
 
+    def centers_of(self, object_id: Hashable) -> np.ndarray:
+        """The stored (unit) centres ``(k, D) float32`` of an object (a copy).
+
+        Raises
+        ------
+        KeyError
+            If the object is unknown.
+        """
+        if object_id not in self._index:
+            raise KeyError(f"unknown object {object_id!r}")
+        n = self._index[object_id]
+        s = int(self._starts[n])
+        return self._centers[s : s + int(self._counts[n])].copy()
+
     @property
     def nbytes(self) -> int:
-        """Memory of the stacked centres and owners (bytes)."""
-        return int(self._centers.nbytes + self._owner.nbytes)
+        """Memory of the stacked centres and the per-object arrays (bytes)."""
+        return int(self._centers.nbytes + self._counts.nbytes + self._starts.nbytes)
 
     def __len__(self) -> int:
         return len(self._ids)
@@ -219,22 +288,40 @@ class Recognizer:
         Returns
         -------
         RecognitionResult
+
+        Raises
+        ------
+        ValueError
+            If ``features`` is not ``(R >= 1, D)`` with the stored ``D``, or
+            not finite.
         """
         f = np.asarray(features, dtype=np.float32)
         if f.ndim != 2 or len(f) == 0:
             raise ValueError(f"features must have shape (R >= 1, D), got {f.shape}")
+        if not np.all(np.isfinite(f)):
+            raise ValueError("features must be finite")
         if not self._ids:
             return RecognitionResult(None, float("inf"), -1, float("inf"))
         if f.shape[1] != self._centers.shape[1]:
             raise ValueError(f"features have D={f.shape[1]}, expected {self._centers.shape[1]}")
-        sim = f @ self._centers.T  # (R, M)
-        best_per_centre = sim.max(axis=0)  # (M,)
-        m = int(np.argmax(best_per_centre))
-        rot = int(np.argmax(sim[:, m]))
-        owner = int(self._owner[m])
-        dist = float(1.0 - best_per_centre[m])
-        others = best_per_centre[self._owner != owner]
-        second = float(1.0 - others.max()) if len(others) else float("inf")
+        f = np.ascontiguousarray(f)
+        m_total, b = len(self._centers), self.block
+        best = np.empty(m_total, np.float32)  # best similarity over the rotations per centre
+        for s in range(0, m_total, b):
+            sim = f @ self._centers[s : s + b].T  # (R, m), one BLAS call
+            np.max(sim, axis=0, out=best[s : s + b])
+        per_object = np.maximum.reduceat(best, self._starts)  # (O,)
+        owner = int(np.argmax(per_object))
+        sim_best = float(per_object[owner])
+        if len(per_object) > 1:
+            per_object[owner] = -np.inf
+            second = float(1.0 - per_object.max())
+        else:
+            second = float("inf")
+        start = int(self._starts[owner])
+        m = start + int(np.argmax(best[start : start + int(self._counts[owner])]))
+        rot = int(np.argmax(f @ self._centers[m]))
+        dist = float(1.0 - sim_best)
         nearest = self._ids[owner]
         found = nearest if dist < self.delta else None
         logger.debug(
