@@ -165,3 +165,26 @@ def test_scene_command_writes_a_task(tmp_path, capsys):
 def test_scene_command_bad_task_index(tmp_path, capsys):
     assert main(["scene", "--task", "99", "--out", str(tmp_path)]) == 2
     assert "unknown task index 99" in capsys.readouterr().err
+
+
+def _object_colour(world, task):
+    body = world.setup_task(task)
+    perfect = world.sensor.render_perfect(world.client)
+    return body, perfect.rgb[perfect.segmentation == body].mean(axis=0)
+
+
+def test_a_new_task_object_wears_its_own_texture():
+    """pybullet's EGL renderer draws a body that took a removed body's id with the old
+    texture; the world parks removed bodies instead, so each object looks like itself."""
+    first, second = _task("cracker_box"), _task("sugar_box")
+    with SimWorld(with_robot=False) as w:
+        body_a, _ = _object_colour(w, first)
+        body_b, seen = _object_colour(w, second)
+        assert list(w.objects) == [body_b] and body_b != body_a
+        body_a2, _ = _object_colour(w, first)
+        assert body_a2 == body_a  # the parked body came back
+        T = w.judge.object_pose(body_a2)
+        assert np.linalg.norm(T[:3, 3] - first.pose(builtin_object("cracker_box"))[:3, 3]) < 0.005
+    with SimWorld(with_robot=False) as w:
+        _, alone = _object_colour(w, second)
+    np.testing.assert_allclose(seen, alone, atol=2.0)

@@ -24,7 +24,7 @@ from ..geometry.se3 import look_at
 from .judge import GroundTruthJudge
 from .layout import SceneLayout
 from .noise import DepthNoiseModel
-from .objects import ObjectAsset, builtin_object, create_object_body
+from .objects import ObjectAsset, builtin_object, create_object_body, set_object_pose
 from .region import TargetRegion, create_bin
 from .rendering import BulletClient, connect, render
 from .robot import DualArmRobot, RobotState, default_arm_specs
@@ -87,6 +87,10 @@ class SimWorld:
         )
         self.objects: dict[int, ObjectAsset] = {}
         self.judge = GroundTruthJudge(cid, self.objects)
+        # Bodies taken off the scene, kept (static, far away) for reuse: pybullet
+        # reuses a removed body's id, and its EGL renderer then draws the new body
+        # with the old one's texture (bullet3 pull request 4805).
+        self._parked: dict[tuple, list[int]] = {}
 
     # ------------------------------------------------------------------ build
     def _build_cell(self) -> None:
@@ -126,22 +130,53 @@ class SimWorld:
 
     # ---------------------------------------------------------------- objects
     def add_object(self, asset: ObjectAsset | str, T_world_obj: np.ndarray) -> int:
-        """Create a task object at ``T_world_obj (4, 4)``; returns its body id."""
+        """Put a task object at ``T_world_obj (4, 4)``, at rest; returns its body id.
+
+        A body of the same asset removed earlier is reused rather than a new one
+        created (see :meth:`remove_object`).
+        """
         if isinstance(asset, str):
             asset = builtin_object(asset)
         T = np.asarray(T_world_obj, dtype=np.float64)
         if T.shape != (4, 4):
             raise ValueError(f"T_world_obj must have shape (4, 4), got {T.shape}")
-        body = create_object_body(asset, T, self.client.id)
+        pool = self._parked.get(_asset_key(asset))
+        if pool:
+            body = pool.pop()
+            cid = self.client.id
+            p.changeDynamics(
+                body,
+                -1,
+                mass=asset.mass,
+                localInertiaDiagonal=asset.inertia_diagonal.tolist(),
+                physicsClientId=cid,
+            )
+            set_object_pose(body, T, cid)
+            p.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=cid)
+        else:
+            body = create_object_body(asset, T, self.client.id)
         self.objects[body] = asset
         return body
 
     def remove_object(self, body: int) -> None:
-        """Remove a task object."""
+        """Take a task object off the scene.
+
+        The body is not deleted: it is made static and parked far outside the cell,
+        out of every camera's view, and reused by the next :meth:`add_object` of the
+        same asset. Deleting it would let pybullet give its id to the next body,
+        which its EGL renderer then draws with the deleted body's texture.
+        """
         if body not in self.objects:
             raise ValueError(f"body {body} is not a task object; known: {sorted(self.objects)}")
-        p.removeBody(body, physicsClientId=self.client.id)
-        del self.objects[body]
+        asset = self.objects.pop(body)
+        cid = self.client.id
+        n_parked = sum(len(v) for v in self._parked.values())
+        park = np.eye(4)
+        park[:3, 3] = (_PARK_X + 2.0 * n_parked, 0.0, -_PARK_DEPTH)
+        p.changeDynamics(body, -1, mass=0.0, physicsClientId=cid)  # static while parked
+        set_object_pose(body, park, cid)
+        p.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=cid)
+        self._parked.setdefault(_asset_key(asset), []).append(body)
 
     def clear_objects(self) -> None:
         """Remove every task object."""
@@ -220,3 +255,12 @@ class SimWorld:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+_PARK_X = 100.0  # parked task bodies lie 2 m apart from here along x (metres) ...
+_PARK_DEPTH = 50.0  # ... this far below the table
+
+
+def _asset_key(asset: ObjectAsset) -> tuple:
+    """What makes two assets interchangeable bodies: their name and files."""
+    return (asset.name, str(asset.visual_path), str(asset.urdf_path), float(asset.mass))
