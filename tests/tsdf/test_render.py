@@ -278,8 +278,13 @@ def test_inliers_match_counts_on_the_rendered_images(box, camera):
     observed[rendered[0] == 0] = 0.0
     inliers, drawn = render_inliers(model, Ts, camera, ROI, observed, 0.01)
     expect_in = ((rendered > 0) & (observed > 0) & (np.abs(rendered - observed) < 0.01)).sum((1, 2))
-    np.testing.assert_array_equal(drawn, (rendered > 0).sum(axis=(1, 2)))
+    rows, cols = np.nonzero(observed)
+    box = (slice(None), slice(rows.min(), rows.max() + 1), slice(cols.min(), cols.max() + 1))
+    np.testing.assert_array_equal(drawn, (rendered[box] > 0).sum(axis=(1, 2)))
     np.testing.assert_array_equal(inliers, expect_in)
+    assert drawn.max() < (rendered > 0).sum(axis=(1, 2)).max()  # only the box is drawn
+    nothing = render_inliers(model, Ts, camera, ROI, np.zeros_like(observed), 0.01)
+    assert nothing[0].sum() == nothing[1].sum() == 0
     assert inliers[0] == inliers.max() and 0 < inliers[0] < drawn[0]
     with pytest.raises(ValueError, match=r"observed must have the RoI's shape \(160, 160\)"):
         render_inliers(model, Ts, camera, ROI, observed[:10], 0.01)

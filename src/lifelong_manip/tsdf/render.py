@@ -569,7 +569,8 @@ def render_inliers(
     inliers : (P,) int64
         Pixels rendered and observed that agree within ``threshold``.
     drawn : (P,) int64
-        Pixels rendered.
+        Pixels rendered inside the bounding box of the observed pixels (only
+        those can be inliers, so only that box is rendered and scored).
 
     Raises
     ------
@@ -585,7 +586,17 @@ def render_inliers(
         raise ValueError(f"threshold must be a positive number of metres, got {threshold}")
     inliers = np.zeros(len(Ts), dtype=np.int64)
     drawn = np.zeros(len(Ts), dtype=np.int64)
-    if len(Ts) == 0:
+    observed = np.where(np.isfinite(observed) & (observed > 0), observed, 0.0)
+    rows = np.flatnonzero(observed.any(axis=1))
+    cols = np.flatnonzero(observed.any(axis=0))
+    if len(Ts) == 0 or len(rows) == 0:
+        return inliers, drawn
+    # Splats outside the observed pixels' box can neither be inliers nor hide one.
+    r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+    box = np.array([x0 + c0, y0 + r0, c1 - c0, r1 - r0])
+    try:
+        _, _, _, _, window = _prepare_splats(model, Ts, camera, box)
+    except ValueError:  # the observed pixels all lie outside the image
         return inliers, drawn
     n_chunks = min(len(Ts), numba.get_num_threads())
     _splat_inliers(
@@ -596,7 +607,7 @@ def render_inliers(
         Ts,
         intrinsics,
         window,
-        np.where(np.isfinite(observed), observed, 0.0).astype(np.float32),
+        np.ascontiguousarray(observed[r0:r1, c0:c1], dtype=np.float32),
         np.float32(threshold),
         inliers,
         drawn,
