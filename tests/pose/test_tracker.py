@@ -68,3 +68,25 @@ def test_tracker_bad_input():
     vol = _box_model((0.05, 0.05, 0.05))
     with pytest.raises(ValueError, match=r"T_world_obj must have shape \(4, 4\)"):
         Tracker(vol, np.eye(3), np.random.default_rng(0))
+
+
+def test_mean_pose_of_the_best_particles():
+    from lifelong_manip.geometry.se3 import se3_exp
+    from lifelong_manip.pose.tracker import _mean_pose
+
+    rng = np.random.default_rng(2)
+    T = make_transform(rotation_about_axis(np.array([0.3, 0.5, 0.8]), 0.7), [0.1, -0.2, 0.6])
+    centre = make_transform(np.eye(3), [0.01, 0.02, 0.03])
+    xi = rng.normal(0.0, [0.004] * 3 + [0.03] * 3, (6, 6))
+    # Perturbations in symmetric pairs about the centre frame average back to T ...
+    about_centre = se3_exp(np.concatenate([xi, -xi]))
+    particles = T @ centre @ about_centre @ np.linalg.inv(centre)
+    mean = _mean_pose(particles, np.ones(12), 12, centre)
+    t_err, r_err = pose_errors(mean, T)
+    assert t_err < 2e-4 and r_err < 0.05
+    # ... and only the best k count.
+    bad = np.concatenate([particles, np.tile(make_transform(np.eye(3), [5.0, 5, 5]), (3, 1, 1))])
+    weights = np.concatenate([np.full(12, 10), np.zeros(3)])
+    assert pose_errors(_mean_pose(bad, weights, 12, centre), T)[0] < 2e-4
+    with pytest.raises(ValueError, match="estimate_top must be in"):
+        TrackerConfig(estimate_top=0)

@@ -18,10 +18,12 @@ class ParticleFilterConfig:
     n_particles : int
         M, the number of pose hypotheses (paper: 625).
     n_iterations : int
-        K, the number of diffuse-render-weigh-resample rounds. 40 registers the
-        built-in objects' full models in about 3 s on 2 cores with the success of
-        ``benchmarks/bench_pose.py``; 80 gained about as much as the wider first
-        diffusion below at twice the time.
+        K, the number of diffuse-render-weigh-resample rounds. 40 (with the
+        restarts below) registers the built-in objects' full models in a median of
+        about 1.3 s on 2 cores with the success of ``benchmarks/bench_pose.py``; 80
+        without restarts registered no more of the box poses (11 of 16 against 12 of
+        16 at 40) at twice the time: the failures are wrong local optima, which
+        more iterations do not leave.
     inlier_threshold : float
         d_thres: a rendered pixel is an inlier when it is within this depth of the
         observed object pixel (paper: 1 cm).

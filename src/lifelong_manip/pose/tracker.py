@@ -53,6 +53,15 @@ class TrackerConfig:
         Fuse each frame into the model at the tracked pose.
     refresh_every : int
         Rebuild the splat model from the growing TSDF every this many frames.
+    estimate_top : int
+        The pose reported (and carried to the next frame) is the mean of this many
+        best particles (translations averaged, rotations by their chordal mean),
+        not the single best (1), whose weight is the maximum of noisy counts. On
+        three scripted in-hand turns of ``benchmarks/bench_pose.py`` (seeds 0 to 2)
+        3 gave mean errors of 3.6, 4.6 and 5.0 mm (1.9 to 2.2 degrees) against 6.7,
+        6.3 and 6.7 mm for the single best, at the same speed; 10 was about as
+        good there but lags behind a fast hand whose kinematics err by 3 mm and 1
+        degree a frame (``tests/pose/test_tracker.py``).
     """
 
     n_particles: int = 200
@@ -62,6 +71,18 @@ class TrackerConfig:
     roi_margin: float = ParticleFilterConfig.roi_margin
     integrate: bool = True
     refresh_every: int = 10
+    estimate_top: int = 3
+
+    def __post_init__(self) -> None:
+        if self.n_particles < 1:
+            raise ValueError(f"n_particles must be >= 1, got {self.n_particles}")
+        if not 1 <= self.estimate_top <= self.n_particles:
+            raise ValueError(
+                f"estimate_top must be in [1, n_particles={self.n_particles}], "
+                f"got {self.estimate_top}"
+            )
+        if self.refresh_every < 1:
+            raise ValueError(f"refresh_every must be >= 1, got {self.refresh_every}")
 
 
 @dataclass(frozen=True)
@@ -170,7 +191,10 @@ class Tracker:
             self._model, T_cam_world @ particles, camera, roi, observed, cfg.inlier_threshold
         )
         best = int(np.argmax(weights))
-        self.T_world_obj = particles[best].copy()
+        if cfg.estimate_top > 1:
+            self.T_world_obj = _mean_pose(particles, weights, cfg.estimate_top, centre)
+        else:
+            self.T_world_obj = particles[best].copy()
         self.particles = particles[systematic_resample(weights, n, self.rng)]
         self.particles[0] = self.T_world_obj
 
@@ -233,3 +257,21 @@ def _pixels_in_box(depth, fx, fy, cx, cy, T_obj_cam, lo, hi):
                 inside = inside and lo[a] <= p <= hi[a]
             mask[v, u] = inside
     return mask
+
+
+def _mean_pose(particles, weights, k, centre):
+    """Mean pose ``(4, 4)`` of the ``k`` best of ``particles (n, 4, 4)`` (numpy).
+
+    The mean is taken of the poses of the model's centre (``particles @ centre``):
+    translations averaged, rotations by their chordal mean (the rotation nearest,
+    in Frobenius norm, to the sum of the matrices).
+    """
+    top = np.argsort(-weights, kind="stable")[:k]
+    T_c = particles[top] @ centre  # poses of the model centre
+    t = T_c[:, :3, 3].mean(axis=0)
+    u, _, vt = np.linalg.svd(T_c[:, :3, :3].sum(axis=0))
+    R = u @ vt
+    if np.linalg.det(R) < 0:
+        u[:, -1] *= -1
+        R = u @ vt
+    return make_transform(R, t) @ invert_transform(centre)
