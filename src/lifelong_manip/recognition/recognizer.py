@@ -230,9 +230,8 @@ class Recognizer:
         KeyError
             If the object is unknown.
         """
-        if object_id not in self._index:
-            raise KeyError(f"unknown object {object_id!r}")
-        n = self._index.pop(object_id)
+        n = self._position(object_id)
+        del self._index[object_id]
         s, c = int(self._starts[n]), int(self._counts[n])
         self._centers = np.ascontiguousarray(
             np.concatenate([self._centers[:s], self._centers[s + c :]])
@@ -240,6 +239,12 @@ class Recognizer:
         self._set_counts(np.delete(self._counts, n))
         del self._ids[n]
         self._index = {i: j for j, i in enumerate(self._ids)}
+
+    def _position(self, object_id: Hashable) -> int:
+        """Row of ``object_id`` in the stacked centres' index; ``KeyError`` if unknown."""
+        if object_id not in self._index:
+            raise KeyError(f"unknown object {object_id!r}")
+        return self._index[object_id]
 
     @property
     def object_ids(self) -> list[Hashable]:
@@ -259,9 +264,7 @@ class Recognizer:
         KeyError
             If the object is unknown.
         """
-        if object_id not in self._index:
-            raise KeyError(f"unknown object {object_id!r}")
-        n = self._index[object_id]
+        n = self._position(object_id)
         s = int(self._starts[n])
         return self._centers[s : s + int(self._counts[n])].copy()
 

@@ -292,6 +292,11 @@ class SplatModel:
 
     # ---------------------------------------------------------- properties
     @property
+    def _kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(soa, starts, cones, sphere)``: what the splatting kernels read."""
+        return self._soa, self._starts, self._cones, self._sphere
+
+    @property
     def n_points(self) -> int:
         """Number of surface points."""
         return int(len(self.points))
@@ -527,10 +532,7 @@ def render_depth(
         return out
     n_chunks = min(len(Ts), numba.get_num_threads())
     _splat_poses(
-        model._soa,
-        model._starts,
-        model._cones,
-        model._sphere,
+        *model._kernel_arrays,
         Ts,
         intrinsics,
         window,
@@ -602,10 +604,7 @@ def render_inliers(
         return inliers, drawn
     n_chunks = min(len(Ts), numba.get_num_threads())
     _splat_inliers(
-        model._soa,
-        model._starts,
-        model._cones,
-        model._sphere,
+        *model._kernel_arrays,
         Ts,
         intrinsics,
         window,
@@ -641,10 +640,6 @@ def _prepare_splats(model, Ts_cam_obj, camera, roi):
     c_lo, c_hi, r_lo, r_hi = bounds
     window = np.array([c_lo + x0, c_hi + x0, r_lo + y0, r_hi + y0, x0, y0], np.int64)
     return camera, Ts, (x0, y0, w, h), intrinsics, window
-
-
-def _largest_block(starts: np.ndarray) -> int:
-    return int(np.max(np.diff(starts))) if len(starts) > 1 else 1
 
 
 @njit(parallel=True, fastmath=_EXACT, error_model="numpy", cache=True)
