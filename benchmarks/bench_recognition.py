@@ -59,8 +59,9 @@ def _rss_mb() -> float:
 
 
 def recording(seed: int, views: int, cache: Path, extractor) -> object:
-    # v2: crops rendered without pybullet's texture mix-up, masks from depth only
-    path = cache / f"recognition_v2_seed{seed}_v{views}.npz"
+    # v3: crops rendered without pybullet's texture mix-up (bodies reused by the world),
+    # masks from depth only
+    path = cache / f"recognition_v3_seed{seed}_v{views}.npz"
     if path.exists():
         rec = load_recording(path)
     else:

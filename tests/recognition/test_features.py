@@ -29,8 +29,7 @@ def test_same_object_nearer_than_other(make_object):
     assert 1 - a0 @ a1 < 1 - a0 @ b
 
 
-def test_extractor_errors():
-    ex = ColorTextureExtractor()
+def _check_bad_images(ex):
     with pytest.raises(ValueError, match="all black"):
         ex.extract(np.zeros((1, 128, 128, 3), np.uint8))
     with pytest.raises(ValueError, match="shape"):
@@ -39,6 +38,10 @@ def test_extractor_errors():
         ex.extract(np.ones((1, 128, 128, 3), np.float32))
     with pytest.raises(ValueError, match="empty"):
         ex.extract(np.ones((0, 128, 128, 3), np.uint8))
+
+
+def test_extractor_errors():
+    _check_bad_images(ColorTextureExtractor())
 
 
 def test_resnet_random_weights():
@@ -130,15 +133,7 @@ def test_lab_cap_counts_presence(make_object):
 def test_lab_errors():
     from lifelong_manip.recognition import LabHistogramExtractor
 
-    ex = LabHistogramExtractor()
-    with pytest.raises(ValueError, match="all black"):
-        ex.extract(np.zeros((1, 128, 128, 3), np.uint8))
-    with pytest.raises(ValueError, match="shape"):
-        ex.extract(np.ones((2, 128, 128), np.uint8))
-    with pytest.raises(ValueError, match="uint8"):
-        ex.extract(np.ones((1, 128, 128, 3), np.float32))
-    with pytest.raises(ValueError, match="empty"):
-        ex.extract(np.ones((0, 128, 128, 3), np.uint8))
+    _check_bad_images(LabHistogramExtractor())
     for bad in (dict(cap=0.0), dict(power=0.0), dict(ab_range=(200, 100)), dict(l_bins=0)):
         with pytest.raises(ValueError):
             LabHistogramExtractor(**bad)

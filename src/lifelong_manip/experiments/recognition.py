@@ -13,7 +13,6 @@ import logging
 from collections.abc import Sequence
 
 import numpy as np
-import pybullet as p
 
 from ..perception import find_table, segment_object
 from ..recognition.crop import crop_object
@@ -45,12 +44,11 @@ def render_recording(
     a fraction ``other_face_fraction`` of them on another resting face, each
     segmented the same way.
 
-    Each object's body is created once and moved between shots (the others
-    wait at rest on the floor far outside the camera's view): pybullet's EGL
-    renderer mixes up textures of bodies created after a removal (a new body
-    can show the texture of an earlier one; bullet3 discussion 3419 / pull
-    request 4805), which made the crops of one object show another object's
-    print.
+    The world reuses each object's body between tasks
+    (:meth:`lifelong_manip.sim.world.SimWorld.remove_object`): pybullet's EGL
+    renderer draws a body created after a removal with the removed body's
+    texture (bullet3 pull request 4805), which once made the crops of one object
+    show another object's print.
 
     Parameters
     ----------
@@ -98,33 +96,10 @@ def render_recording(
             return crop_object(frame.rgb, mask, size=size)
 
         assets = {name: builtin_object(name) for name in names}
-        world.clear_objects()
-        floor_z = float(
-            p.getBasePositionAndOrientation(
-                world.static_bodies["floor"], physicsClientId=world.client.id
-            )[0][2]
-        )
-
-        def parked(name: str) -> np.ndarray:
-            xy = (-20.0 - 2.0 * names.index(name), 20.0)
-            return assets[name].resting_pose(0, 0.0, np.asarray(xy), floor_z)
-
-        bodies = {name: world.add_object(assets[name], parked(name)) for name in names}
-        world.settle()
-
-        def place(view: Task, drop: float = 0.0) -> None:
-            T = view.pose(assets[view.object_name], table_z=0.0)
-            T[2, 3] += drop
-            set_object_pose(bodies[view.object_name], T, world.client.id)
-
         q_crops, v_crops = [], []
         for task in tasks:
             asset = assets[task.object_name]
-            for name, body in bodies.items():
-                if name != task.object_name:
-                    set_object_pose(body, parked(name), world.client.id)
-            place(task, drop=0.001)  # from 1 mm, settled onto the table as in setup_task
-            world.settle()
+            body = world.setup_task(task, asset)  # dropped from 1 mm and settled
             q_crops.append(shot(f"the query of task {task.index}"))
             crops = []
             n_faces = len(asset.resting_rotations)
@@ -133,7 +108,8 @@ def render_recording(
                 if n_faces > 1 and rng.random() < other_face_fraction:
                     face = int(rng.choice([f for f in range(n_faces) if f != task.face]))
                 yaw = task.yaw + 2 * np.pi * (j + 1) / (views + 1) + rng.normal(0, 0.1)
-                place(Task(task.index, task.object_name, face, float(yaw), task.xy))
+                view = Task(task.index, task.object_name, face, float(yaw), task.xy)
+                set_object_pose(body, view.pose(asset, table_z=0.0), world.client.id)
                 crops.append(shot(f"view {j} of task {task.index}"))
             v_crops.append(np.stack(crops))
             logger.info("rendered task %d (%s)", task.index, task.object_name)

@@ -642,6 +642,18 @@ def _prepare_splats(model, Ts_cam_obj, camera, roi):
     return camera, Ts, (x0, y0, w, h), intrinsics, window
 
 
+@njit(fastmath=_EXACT, error_model="numpy", cache=True)
+def _scratch(starts, h, w):
+    """One thread's scratch: an empty ``h x w`` image (plus slack), the splat list of
+    the largest block and the drawn range ``[lo, hi)`` (empty).
+    """
+    n_block = 1
+    for k in range(starts.shape[0] - 1):
+        n_block = max(n_block, starts[k + 1] - starts[k])
+    buf = np.full(h * w + _PAD, _FAR, np.float32)
+    return buf, np.empty(8 * n_block, np.float32), np.zeros(2, np.int64)
+
+
 @njit(parallel=True, fastmath=_EXACT, error_model="numpy", cache=True)
 def _splat_poses(soa, starts, cones, sphere, Ts, intr, window, out, n_chunks):
     """Render every pose into ``out[p]`` (numba, prange over contiguous chunks of poses).
@@ -650,13 +662,8 @@ def _splat_poses(soa, starts, cones, sphere, Ts, intr, window, out, n_chunks):
     between threads and nothing is allocated per pose.
     """
     n_poses, h, w = out.shape
-    n_block = 1
-    for k in range(starts.shape[0] - 1):
-        n_block = max(n_block, starts[k + 1] - starts[k])
     for chunk in prange(n_chunks):
-        buf = np.full(h * w + _PAD, _FAR, np.float32)
-        splats = np.empty(8 * n_block, np.float32)
-        dirty = np.zeros(2, np.int64)
+        buf, splats, dirty = _scratch(starts, h, w)
         zero = np.float32(0.0)
         for p in range(chunk * n_poses // n_chunks, (chunk + 1) * n_poses // n_chunks):
             _render_pose(soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats, dirty)
@@ -677,13 +684,8 @@ def _splat_inliers(
     n_poses = Ts.shape[0]
     h, w = observed.shape
     obs = observed.reshape(h * w)
-    n_block = 1
-    for k in range(starts.shape[0] - 1):
-        n_block = max(n_block, starts[k + 1] - starts[k])
     for chunk in prange(n_chunks):
-        buf = np.full(h * w + _PAD, _FAR, np.float32)
-        splats = np.empty(8 * n_block, np.float32)
-        dirty = np.zeros(2, np.int64)
+        buf, splats, dirty = _scratch(starts, h, w)
         for p in range(chunk * n_poses // n_chunks, (chunk + 1) * n_poses // n_chunks):
             _render_pose(soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats, dirty)
             n_in = 0
