@@ -176,7 +176,10 @@ def render_figure(volume, frame, n_poses=625, roi_size=160, repeats=10):
     rng = np.random.default_rng(1)
     xi = np.concatenate([rng.normal(0, 0.01, (n_poses, 3)), rng.normal(0, 0.1, (n_poses, 3))], 1)
     Ts = T_cam_obj[None] @ se3_exp(xi)
-    uv, _ = frame.camera.project(T_cam_obj[None, :3, 3])
+    # Centred on the model's bounding-box centre (the object frame's origin is a
+    # corner of the initial box, and an RoI around it would cut the object off).
+    centre = 0.5 * (model.points.min(axis=0) + model.points.max(axis=0))
+    uv, _ = frame.camera.project((T_cam_obj[:3, :3] @ centre + T_cam_obj[:3, 3])[None])
     x0 = int(np.clip(uv[0, 0] - roi_size / 2, 0, frame.camera.width - roi_size))
     y0 = int(np.clip(uv[0, 1] - roi_size / 2, 0, frame.camera.height - roi_size))
     roi = (x0, y0, roi_size, roi_size)

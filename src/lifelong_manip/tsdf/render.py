@@ -339,7 +339,7 @@ def _pack_blocks(
     cells = []
     for offset in (1, 2):  # cube-map coordinates of the two other axes, in [-1, 1]
         coord = n64[idx, (axis + offset) % 3] / major
-        cells.append(np.clip(((coord + 1.0) * 0.5 * _NORMAL_BINS).astype(np.int64), 0, 3))
+        cells.append(np.clip(((coord + 1.0) * 0.5 * _NORMAL_BINS).astype(np.int64), 0, _NORMAL_BINS - 1))
     key = (face * _NORMAL_BINS + cells[0]) * _NORMAL_BINS + cells[1]
     key[~np.any(n64 != 0.0, axis=1)] = 6 * _NORMAL_BINS**2
     order = np.lexsort((p64[:, 2], p64[:, 1], p64[:, 0], key))
@@ -783,11 +783,21 @@ def _setup_splats(soa, s, e, T, intr, window, w, splats):
     one, half, zero = np.float32(1.0), np.float32(0.5), np.float32(0.0)
     far_px = np.float32(1e6)  # projections are clamped here, so that they convert to int32
     max_side = np.float32(MAX_SPLAT_PIXELS)
+    # The rows of ``soa`` read through one flat view with unsigned offsets: numba
+    # compiles a signed index with a wraparound test (and a 2-D index with the
+    # array's runtime strides), either of which turns the loop's loads into gathers.
+    rows = soa.reshape(soa.size)
+    n = numba.uint64(soa.shape[1])
+    o1 = n
+    o2, o3 = o1 + n, o1 + n + n
+    o4, o5 = o3 + n, o3 + n + n
+    o6, o7 = o5 + n, o5 + n + n
+    first = numba.uint64(s)
     for j in range(e - s):
-        i = s + j
-        px, py, pz = soa[0, i], soa[1, i], soa[2, i]
-        nx, ny, nz = soa[3, i], soa[4, i], soa[5, i]
-        facing = nx * ex + ny * ey + nz * ez - soa[6, i]  # n . (eye - p)
+        i = first + numba.uint64(j)
+        px, py, pz = rows[i], rows[o1 + i], rows[o2 + i]
+        nx, ny, nz = rows[o3 + i], rows[o4 + i], rows[o5 + i]
+        facing = nx * ex + ny * ey + nz * ez - rows[o6 + i]  # n . (eye - p)
         z = r20 * px + r21 * py + r22 * pz + t2
         front = (facing >= zero) & (z >= _MIN_DEPTH)
         # One division gives both 1 / z and z^2 / facing (facing >= 1e-12, so that a
@@ -800,7 +810,7 @@ def _setup_splats(soa, s, e, T, intr, window, w, splats):
         v = fy * (r10 * px + r11 * py + r12 * pz + t1) * iz + cy
         u = min(max(u, -far_px), far_px)
         v = min(max(v, -far_px), far_px)
-        side = np.float32(2.0) * soa[7, i] * iz
+        side = np.float32(2.0) * rows[o7 + i] * iz
         # Bounding box of the splat's disc seen along z: its half-width along image
         # x is radius * sqrt(1 - n_x^2) for the camera-frame normal n, and along y
         # radius * sqrt(1 - n_y^2), so that surfaces seen obliquely stay thin.
@@ -830,6 +840,8 @@ def _setup_splats(soa, s, e, T, intr, window, w, splats):
         splats[o + 3] = z + g_c * (c_start - u) + g_r * (r_start - v)
         splats[o + 4] = g_c
         splats[o + 5] = g_r
+        splats[o + 6] = zero  # all eight lanes written: stored as whole vectors, not scattered
+        splats[o + 7] = zero
 
 
 @njit(fastmath=_EXACT, error_model="numpy", cache=True)
