@@ -113,6 +113,25 @@ def test_splat_agrees_with_raycast(shape, request, camera):
         assert p95 < 4e-3
 
 
+@pytest.mark.parametrize("distance", [0.16, 0.3])
+def test_wide_splats_near_the_camera_agree_with_raycast(sphere, camera, distance):
+    """Close up, splats are 4 to 12 pixels wide: every raster path, no holes, right depth."""
+    model = SplatModel.from_volume(sphere)
+    Ts = _poses(2, seed=5, shift=0.002)
+    Ts[:, :3, 3] *= distance / DISTANCE
+    roi = (0, 0, camera.width, camera.height)
+    splat = render_depth(model, Ts, camera, roi)
+    ref = raycast_depth(sphere, Ts, camera, roi)
+    for T, s, r in zip(Ts, splat, ref, strict=True):
+        iou, median, p95 = _compare(s, r)
+        assert iou > 0.9
+        assert median < 1.0e-3
+        assert p95 < 3e-3
+        inside = binary_erosion(r > 0, iterations=2)
+        assert not np.any(inside & (s == 0))
+        np.testing.assert_array_equal(render_depth(model, T, camera, roi)[0], s)
+
+
 def test_splat_box_has_no_holes(box, camera):
     model = SplatModel.from_volume(box)
     Ts = _poses(6, seed=2, sigma=0.6)

@@ -339,7 +339,9 @@ def _pack_blocks(
     cells = []
     for offset in (1, 2):  # cube-map coordinates of the two other axes, in [-1, 1]
         coord = n64[idx, (axis + offset) % 3] / major
-        cells.append(np.clip(((coord + 1.0) * 0.5 * _NORMAL_BINS).astype(np.int64), 0, _NORMAL_BINS - 1))
+        cells.append(
+            np.clip(((coord + 1.0) * 0.5 * _NORMAL_BINS).astype(np.int64), 0, _NORMAL_BINS - 1)
+        )
     key = (face * _NORMAL_BINS + cells[0]) * _NORMAL_BINS + cells[1]
     key[~np.any(n64 != 0.0, axis=1)] = 6 * _NORMAL_BINS**2
     order = np.lexsort((p64[:, 2], p64[:, 1], p64[:, 0], key))
@@ -850,13 +852,18 @@ def _rasterise(n, w, splats, buf):
 
     Returns the flat range ``[lo, hi)`` drawn into (``lo >= hi``: nothing drawn).
 
-    Rows are written four pixels at a time; lanes past a splat's width carry
-    :data:`_FAR` and so leave the pixels they touch as they were (the scratch
-    image has slack at its end for the last row). Indices are unsigned, so that
-    no negative-index wraparound is compiled in.
+    Pixel ``(dr, dc)`` of a splat gets ``z0 + dc * g_c + dr * g_r`` (summed row
+    by row in float32). Splats of up to 4 x 4 pixels take an unrolled path; wider
+    or taller ones are written a row at a time, four or eight lanes per row; lanes
+    past a splat's width carry :data:`_FAR` and so leave the pixels they touch as
+    they were (the scratch image has slack at its end for the last row). Indices
+    are unsigned, so that no negative-index wraparound is compiled in.
     """
     wu = numba.uint64(w)
     one, two, three, four = numba.uint64(1), numba.uint64(2), numba.uint64(3), numba.uint64(4)
+    five, six, seven = numba.uint64(5), numba.uint64(6), numba.uint64(7)
+    f2, f3, f4 = np.float32(2.0), np.float32(3.0), np.float32(4.0)
+    f5, f6, f7 = np.float32(5.0), np.float32(6.0), np.float32(7.0)
     lo, hi = buf.size, 0
     for j in range(n):
         o = 8 * j
@@ -869,38 +876,64 @@ def _rasterise(n, w, splats, buf):
         hi = max(hi, start + (n_r - 1) * w + n_c)
         b = numba.uint64(start)
         z0, g_c, g_r = splats[o + 3], splats[o + 4], splats[o + 5]
-        if n_c <= 4 and n_r <= 4:
+        if n_c <= 4 and n_r <= 4:  # the common case, unrolled: no loop exit to mispredict
             z1 = z0 + g_c if n_c > 1 else _FAR
-            z2 = z0 + g_c + g_c if n_c > 2 else _FAR
-            z3 = z0 + g_c + g_c + g_c if n_c > 3 else _FAR
+            z2 = z0 + f2 * g_c if n_c > 2 else _FAR
+            z3 = z0 + f3 * g_c if n_c > 3 else _FAR
             for r in range(4):
                 if r < n_r:
-                    a0, a1, a2, a3 = buf[b], buf[b + one], buf[b + two], buf[b + three]
-                    buf[b] = min(a0, z0)
-                    buf[b + one] = min(a1, z1)
-                    buf[b + two] = min(a2, z2)
-                    buf[b + three] = min(a3, z3)
+                    buf[b] = min(buf[b], z0)
+                    buf[b + one] = min(buf[b + one], z1)
+                    buf[b + two] = min(buf[b + two], z2)
+                    buf[b + three] = min(buf[b + three], z3)
                 b += wu
                 z0 += g_r
                 z1 += g_r
                 z2 += g_r
                 z3 += g_r
-        else:
-            g_c2, g_c3, g_c4 = g_c + g_c, g_c + g_c + g_c, g_c + g_c + g_c + g_c
+        elif n_c <= 4:
+            o1 = g_c if n_c > 1 else _FAR
+            o2 = f2 * g_c if n_c > 2 else _FAR
+            o3 = f3 * g_c if n_c > 3 else _FAR
+            for _ in range(n_r):
+                buf[b] = min(buf[b], z0)
+                buf[b + one] = min(buf[b + one], z0 + o1)
+                buf[b + two] = min(buf[b + two], z0 + o2)
+                buf[b + three] = min(buf[b + three], z0 + o3)
+                b += wu
+                z0 += g_r
+        elif n_c <= 8:
+            o1, o2, o3, o4 = g_c, f2 * g_c, f3 * g_c, f4 * g_c
+            o5 = f5 * g_c if n_c > 5 else _FAR
+            o6 = f6 * g_c if n_c > 6 else _FAR
+            o7 = f7 * g_c if n_c > 7 else _FAR
+            for _ in range(n_r):
+                buf[b] = min(buf[b], z0)
+                buf[b + one] = min(buf[b + one], z0 + o1)
+                buf[b + two] = min(buf[b + two], z0 + o2)
+                buf[b + three] = min(buf[b + three], z0 + o3)
+                buf[b + four] = min(buf[b + four], z0 + o4)
+                buf[b + five] = min(buf[b + five], z0 + o5)
+                buf[b + six] = min(buf[b + six], z0 + o6)
+                buf[b + seven] = min(buf[b + seven], z0 + o7)
+                b += wu
+                z0 += g_r
+        else:  # wider than eight: only very near the camera
+            o1, o2, o3, o4 = g_c, f2 * g_c, f3 * g_c, f4 * g_c
             for _ in range(n_r):
                 q, zq = b, z0
                 stop = b + numba.uint64(n_c)
                 while q + four <= stop:
                     buf[q] = min(buf[q], zq)
-                    buf[q + one] = min(buf[q + one], zq + g_c)
-                    buf[q + two] = min(buf[q + two], zq + g_c2)
-                    buf[q + three] = min(buf[q + three], zq + g_c3)
+                    buf[q + one] = min(buf[q + one], zq + o1)
+                    buf[q + two] = min(buf[q + two], zq + o2)
+                    buf[q + three] = min(buf[q + three], zq + o3)
                     q += four
-                    zq += g_c4
+                    zq += o4
                 left = stop - q
                 buf[q] = min(buf[q], zq if left > 0 else _FAR)
-                buf[q + one] = min(buf[q + one], zq + g_c if left > 1 else _FAR)
-                buf[q + two] = min(buf[q + two], zq + g_c2 if left > 2 else _FAR)
+                buf[q + one] = min(buf[q + one], zq + o1 if left > 1 else _FAR)
+                buf[q + two] = min(buf[q + two], zq + o2 if left > 2 else _FAR)
                 b += wu
                 z0 += g_r
     return lo, hi
