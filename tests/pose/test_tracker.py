@@ -90,3 +90,25 @@ def test_mean_pose_of_the_best_particles():
     assert pose_errors(_mean_pose(bad, weights, 12, centre), T)[0] < 2e-4
     with pytest.raises(ValueError, match="estimate_top must be in"):
         TrackerConfig(estimate_top=0)
+
+
+def test_object_pixels_are_searched_only_where_the_box_projects():
+    from lifelong_manip.geometry.camera import CameraModel
+    from lifelong_manip.pose.tracker import _box_window, _pixels_in_box
+
+    camera = CameraModel.from_intrinsics(460.0, 460.0, 319.5, 239.5, 640, 480)
+    rng = np.random.default_rng(3)
+    depth = rng.uniform(0.3, 0.9, camera.shape).astype(np.float32)
+    depth[rng.random(camera.shape) < 0.1] = 0.0
+    lo, hi = np.array([-0.05, -0.04, -0.1]), np.array([0.05, 0.04, 0.1])
+    T_cam_obj = make_transform(rotation_about_axis(np.array([1.0, 2.0, 0.5]), 0.6), [0.05, 0, 0.6])
+    args = (camera.fx, camera.fy, camera.cx, camera.cy, np.linalg.inv(T_cam_obj), lo, hi)
+    window = np.asarray(_box_window(camera, T_cam_obj, lo, hi), np.int64)
+    full = np.array([0, camera.width, 0, camera.height], np.int64)
+    assert (window[1] - window[0]) * (window[3] - window[2]) < 0.25 * depth.size
+    inside = _pixels_in_box(depth, *args, window)
+    assert inside.sum() > 100
+    np.testing.assert_array_equal(inside, _pixels_in_box(depth, *args, full))
+    # A box reaching behind the camera searches the whole image.
+    behind = make_transform(np.eye(3), [0.0, 0.0, 0.05])
+    assert _box_window(camera, behind, lo, hi) == (0, 640, 0, 480)

@@ -92,7 +92,21 @@ class TrackerConfig:
 
 @dataclass(frozen=True)
 class TrackResult:
-    """One tracking step: the pose estimate and how well it explains the frame."""
+    """One tracking step: the pose estimate and how well it explains the frame.
+
+    Attributes
+    ----------
+    T_world_obj : (4, 4) float64
+        Tracked pose of the model's frame in the world frame.
+    weight : int
+        Pixel inliers of the best particle.
+    inlier_ratio : float
+        ``weight`` over the valid pixels of the RoI.
+    roi : (x0, y0, w, h) int
+        The scored window, image pixels.
+    seconds : float
+        Time of the step (tracking and fusion).
+    """
 
     T_world_obj: np.ndarray
     weight: int
@@ -221,7 +235,7 @@ class Tracker:
         """Fuse the frame at the tracked pose; object pixels are those inside the volume."""
         camera = frame.camera
         T_cam_obj = camera.T_cam_world @ self.T_world_obj
-        lo, hi = self.volume.bounds
+        lo, hi = (np.asarray(b, np.float64) for b in self.volume.bounds)
         depth = np.ascontiguousarray(frame.depth, dtype=np.float32)
         mask = _pixels_in_box(
             depth,
@@ -230,8 +244,9 @@ class Tracker:
             camera.cx,
             camera.cy,
             invert_transform(T_cam_obj),
-            np.asarray(lo, np.float64),
-            np.asarray(hi, np.float64),
+            lo,
+            hi,
+            np.asarray(_box_window(camera, T_cam_obj, lo, hi), np.int64),
         )
         if exclude is not None:
             depth = np.where(exclude, 0.0, depth).astype(np.float32)
@@ -239,18 +254,39 @@ class Tracker:
         self.volume.integrate(depth, camera, T_cam_obj, mask=mask, rgb=frame.rgb, skip_carved=True)
 
 
+def _box_window(camera, T_cam_obj, lo, hi) -> tuple[int, int, int, int]:
+    """Pixel window ``(u0, u1, v0, v1)`` (half-open) that holds the image of the box ``[lo, hi]``.
+
+    The whole image if the box reaches behind the camera.
+    """
+    corners = np.array(
+        [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+    )
+    pts = corners @ T_cam_obj[:3, :3].T + T_cam_obj[:3, 3]
+    if np.any(pts[:, 2] <= 1e-6):
+        return 0, camera.width, 0, camera.height
+    u = camera.fx * pts[:, 0] / pts[:, 2] + camera.cx
+    v = camera.fy * pts[:, 1] / pts[:, 2] + camera.cy
+    u0 = int(np.clip(np.floor(u.min()), 0, camera.width))
+    u1 = int(np.clip(np.ceil(u.max()) + 1, 0, camera.width))
+    v0 = int(np.clip(np.floor(v.min()), 0, camera.height))
+    v1 = int(np.clip(np.ceil(v.max()) + 1, 0, camera.height))
+    return u0, u1, v0, v1
+
+
 @nb.njit(parallel=True, cache=True)
-def _pixels_in_box(depth, fx, fy, cx, cy, T_obj_cam, lo, hi):
+def _pixels_in_box(depth, fx, fy, cx, cy, T_obj_cam, lo, hi, window):
     """Pixels whose back-projected point lies in the box ``[lo, hi]`` of the object frame.
 
-    ``depth (H, W) float32`` metres (0 = invalid, never inside); ``T_obj_cam (4, 4)``.
-    Returns ``(H, W) bool``.
+    ``depth (H, W) float32`` metres (0 = invalid, never inside); ``T_obj_cam (4, 4)``;
+    only the pixels of ``window = (u0, u1, v0, v1)`` (half-open, from
+    :func:`_box_window`) are tested, the others are outside. Returns ``(H, W) bool``.
     """
     height, width = depth.shape
     mask = np.zeros((height, width), dtype=np.bool_)
     R, t = T_obj_cam[:3, :3], T_obj_cam[:3, 3]
-    for v in nb.prange(height):
-        for u in range(width):
+    for v in nb.prange(window[2], window[3]):
+        for u in range(window[0], window[1]):
             z = depth[v, u]
             if not z > 0:
                 continue
