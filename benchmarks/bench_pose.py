@@ -3,11 +3,12 @@ tracking.
 
 Usage: python benchmarks/bench_pose.py [--poses 50] [--track-frames 300] [--seed 0]
 
-- ``ms_per_iter``: rendering and scoring 625 particles in the RoI of an object about
-  0.7 m away (one iteration of Algorithm 1, resampling excluded, with
-  ``render_inliers`` as the particle filter calls it), median;
-  ``peer_ms_per_iter`` the same with ``peer_numpy_render.py`` (vectorised numpy,
-  one point per pixel) on the same poses; ``speedup`` = peer / ours.
+- ``ms_per_iter``: one whole iteration of Algorithm 1 with 625 particles (diffusion,
+  rendering and scoring, resampling) in the RoI of an object about 0.7 m away,
+  timed in the particle filter's own loop, median; ``render_score_ms`` its
+  rendering and scoring alone (``render_inliers``); ``peer_ms_per_iter`` the same
+  iteration with ``peer_numpy_render.py`` (vectorised numpy, one point per pixel)
+  rendering and scoring the same RoI; ``speedup`` = peer / ours.
 - ``register_success``: fraction of ``--poses`` random resting poses per built-in
   object (noisy camera, segmentation from depth) where the full (ground-truth mesh)
   model is registered within 1 cm and 10 degrees, or within 1 cm ADD-S: the
@@ -40,6 +41,7 @@ from lifelong_manip.geometry.so3 import random_rotations
 from lifelong_manip.perception import find_table, segment_object
 from lifelong_manip.pose import (
     ParticleFilter,
+    ParticleFilterConfig,
     Tracker,
     TrackerConfig,
     add_s_distance,
@@ -54,8 +56,16 @@ from lifelong_manip.tsdf.render import SplatModel, render_inliers
 from peer_numpy_render import render_and_score
 
 
-def iteration_speed(world, rng, repeats=10):
-    """(ours ms, peer ms) for rendering + scoring 625 particles, same poses and RoI."""
+def iteration_speed(world, rng, repeats=10, n_iterations=10):
+    """Ms per iteration of Algorithm 1 (ours, its render + score, the peer's), same RoI.
+
+    The whole iteration (diffusion, rendering and scoring, resampling) is timed in
+    the particle filter's own search loop (``ParticleFilter._search``, which
+    ``estimate`` runs), over ``n_iterations`` iterations from a uniform start;
+    rendering and scoring alone (``render_inliers``) and the numpy peer on 625
+    random poses about the object. The peer's iteration is its render + score
+    plus the same diffusion and resampling time as ours.
+    """
     task = generate_tasks({"cracker_box": 1}, rng, world.layout)[0]
     world.setup_task(task)
     frame = world.capture(rng)
@@ -67,24 +77,39 @@ def iteration_speed(world, rng, repeats=10):
     observed = np.where(mask, frame.depth, 0)[y0 : y0 + h, x0 : x0 + w].astype(np.float32)
     centre = frame.camera.depth_to_points(frame.depth, mask=mask).mean(axis=0)
     Ts = make_transform(random_rotations(625, rng), centre + rng.normal(0, 0.01, (625, 3)))
+    config = ParticleFilterConfig(n_iterations=n_iterations)
+    pf = ParticleFilter(config)
+    model_centre = model.points.mean(axis=0).astype(np.float64)
+    T_centre_obj = make_transform(np.eye(3), -model_centre)
+    radius = float(np.max(np.linalg.norm(model.points - model_centre, axis=1)))
+
+    def search():
+        pf._search(model, T_centre_obj, centre, radius, frame.camera, roi, observed, rng)
 
     def ours():
-        render_inliers(model, Ts, frame.camera, roi, observed, 0.01)
+        render_inliers(model, Ts, frame.camera, roi, observed, config.inlier_threshold)
 
     def peer():
-        render_and_score(model.points.astype(np.float64), Ts, frame.camera.K, roi, observed, 0.01)
+        points = model.points.astype(np.float64)
+        render_and_score(points, Ts, frame.camera.K, roi, observed, config.inlier_threshold)
 
+    search()
     ours()
-    t_ours, t_peer = [], []
+    t_search, t_ours, t_peer = [], [], []
     for _ in range(repeats):
+        t0 = time.perf_counter()
+        search()
+        t_search.append((time.perf_counter() - t0) / n_iterations)
         t0 = time.perf_counter()
         ours()
         t_ours.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
         peer()
         t_peer.append(time.perf_counter() - t0)
+    iteration, render_score = 1000 * np.median(t_search), 1000 * np.median(t_ours)
+    peer_iteration = 1000 * np.median(t_peer) + max(iteration - render_score, 0.0)
     distance = float(np.linalg.norm(centre))
-    return 1000 * np.median(t_ours), 1000 * np.median(t_peer), distance, roi, model.n_points
+    return iteration, render_score, peer_iteration, distance, roi, model.n_points
 
 
 def _success(result, truth, points):
@@ -191,7 +216,7 @@ def main() -> None:
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
     with SimWorld(with_robot=False) as world:
-        ours_ms, peer_ms, dist, roi, n_pts = iteration_speed(world, rng)
+        ours_ms, render_ms, peer_ms, dist, roi, n_pts = iteration_speed(world, rng)
         rows, register_s, true_negative = registration(world, args.poses, rng)
         track_mm, track_deg, track_fps = tracking(world, args.track_frames, rng)
     success = float(np.mean([r[0] for r in rows.values()]))
@@ -203,6 +228,7 @@ def main() -> None:
     )
     print(f"{'':28s} {'value':>10s}")
     print(f"{'ms per iteration (ours)':28s} {ours_ms:10.1f}")
+    print(f"{'  of which render + score':28s} {render_ms:10.1f}")
     print(f"{'ms per iteration (numpy)':28s} {peer_ms:10.1f}")
     print(f"{'speedup':28s} {peer_ms / ours_ms:10.1f}")
     print(f"registration over {args.poses} poses per object (full / strict / one-side model)")
@@ -218,6 +244,7 @@ def main() -> None:
         json.dumps(
             {
                 "ms_per_iter": ours_ms,
+                "render_score_ms": render_ms,
                 "peer_ms_per_iter": peer_ms,
                 "speedup": peer_ms / ours_ms,
                 "register_success": success,
