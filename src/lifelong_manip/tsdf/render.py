@@ -111,6 +111,9 @@ _PAD = 8  # scratch image slack: a splat row is written four lanes at a time
 BLOCK_POINTS = 128
 """Most points per block of a :class:`SplatModel` (the unit of back-face culling)."""
 
+_RUN_POINTS = 1024  # most points set up and drawn in one go (consecutive blocks
+# that face the camera): their splat list (32 kB) stays in the first-level cache
+
 _NORMAL_BINS = 4  # per cube-map face and axis: 6 x 4 x 4 normal bins, cones of about 20 deg
 _MAX_PIXELS = 1 << 24  # a splat's flat pixel index is kept in float32, exact below 2^24
 
@@ -647,9 +650,9 @@ def _prepare_splats(model, Ts_cam_obj, camera, roi):
 @njit(fastmath=_EXACT, error_model="numpy", cache=True)
 def _scratch(starts, h, w):
     """One thread's scratch: an empty ``h x w`` image (plus slack), the splat list of
-    the largest block and the drawn range ``[lo, hi)`` (empty).
+    the largest run of blocks and the drawn range ``[lo, hi)`` (empty).
     """
-    n_block = 1
+    n_block = _RUN_POINTS
     for k in range(starts.shape[0] - 1):
         n_block = max(n_block, starts[k + 1] - starts[k])
     buf = np.full(h * w + _PAD, _FAR, np.float32)
@@ -731,14 +734,24 @@ def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, splats, di
     terms = _pose_terms(T)
     ex, ey, ez = terms[12], terms[13], terms[14]
     e_norm = math.sqrt(ex * ex + ey * ey + ez * ez)
-    for k in range(cones.shape[0]):
-        bound = cones[k, 0] * ex + cones[k, 1] * ey + cones[k, 2] * ez
-        if bound + cones[k, 3] * e_norm - cones[k, 4] < 0:
-            continue  # every point of the block faces away
-        s, e = starts[k], starts[k + 1]
-        _setup_splats(soa, s, e, T, intr, window, w, splats)
-        lo, hi = _rasterise(e - s, w, splats, buf)
-        dirty[0], dirty[1] = min(dirty[0], lo), max(dirty[1], hi)
+    # Consecutive blocks that face the camera are set up and drawn as one run of
+    # up to _RUN_POINTS points: a call per block costs about as much as 30 points.
+    cap = splats.size // 8
+    s, e = 0, 0
+    n_blocks = cones.shape[0]
+    for k in range(n_blocks + 1):
+        kept = False
+        if k < n_blocks:
+            bound = cones[k, 0] * ex + cones[k, 1] * ey + cones[k, 2] * ez
+            kept = bound + cones[k, 3] * e_norm - cones[k, 4] >= 0  # else all face away
+        if kept and starts[k] == e and starts[k + 1] - s <= cap:
+            e = starts[k + 1]  # extend the run
+            continue
+        if e > s:
+            _setup_splats(soa, s, e, T, intr, window, w, splats)
+            lo, hi = _rasterise(e - s, w, splats, buf)
+            dirty[0], dirty[1] = min(dirty[0], lo), max(dirty[1], hi)
+        s, e = (starts[k], starts[k + 1]) if kept else (0, 0)
 
 
 @njit(fastmath=_EXACT, error_model="numpy", cache=True)
