@@ -137,3 +137,34 @@ def test_lab_errors():
     for bad in (dict(cap=0.0), dict(power=0.0), dict(ab_range=(200, 100)), dict(l_bins=0)):
         with pytest.raises(ValueError):
             LabHistogramExtractor(**bad)
+
+
+def _noisy_patch(rng, colour, shape=(48, 48)):
+    return np.clip(np.array(colour) + rng.integers(-6, 7, (*shape, 3)), 1, 255).astype(np.uint8)
+
+
+def test_lab_neutral_pixels_share_one_cell():
+    """With an odd chroma count, noisy whites fall in one cell (an even count splits them)."""
+    from lifelong_manip.recognition import LabHistogramExtractor
+
+    img = np.zeros((64, 64, 3), np.uint8)
+    img[8:56, 8:56] = _noisy_patch(np.random.default_rng(0), (235, 235, 235))
+    assert LabHistogramExtractor().ab_bins % 2 == 1
+    assert np.count_nonzero(LabHistogramExtractor().extract(img[None])) == 1
+    assert np.count_nonzero(LabHistogramExtractor(ab_bins=8).extract(img[None])) == 4
+
+
+def test_lab_default_ignores_lightness():
+    """A white face and the same face in shadow (grey) give one feature by default."""
+    from lifelong_manip.recognition import LabHistogramExtractor
+
+    rng = np.random.default_rng(1)
+    lit = np.zeros((64, 64, 3), np.uint8)
+    lit[8:56, 8:56] = _noisy_patch(rng, (230, 230, 230))
+    lit[8:20, 8:56] = _noisy_patch(rng, (40, 60, 200), (12, 48))
+    shaded = lit.copy()
+    shaded[20:56, 8:56] = _noisy_patch(rng, (110, 110, 110), (36, 48))
+    a, b = LabHistogramExtractor().extract(np.stack([lit, shaded]))
+    assert 1 - a @ b < 1e-6
+    a2, b2 = LabHistogramExtractor(l_bins=2).extract(np.stack([lit, shaded]))
+    assert 1 - a2 @ b2 > 0.1

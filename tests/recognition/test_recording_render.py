@@ -23,9 +23,10 @@ def test_object_change_keeps_each_objects_texture():
         np.stack([seq.query_crops[0], seq.query_crops[1], alone.query_crops[0]])
     )
     # the second object (same pose, other noise) looks like itself rendered alone
-    # (about 0.002; with a body per shot it wore the first object's print: about 0.4)
+    # (about 0.0003; when each shot had a new body it wore the first object's print
+    # and was far from itself rendered alone)
     assert 1 - second @ ref < 0.03
-    assert 1 - first @ ref > 0.1  # (about 0.17; the mixed-up texture gave about 0.4 above)
+    assert 1 - first @ ref > 0.1  # (about 0.2)
     assert seq.labels.tolist() == [seq.object_names.index(t.object_name) for t in pair]
     with pytest.raises(ValueError, match="no task"):
         render_recording(0, tasks=[])

@@ -1,4 +1,4 @@
-"""Feature extractors: the protocol, the default weight-free Lab colour histogram, and more.
+"""Feature extractors: the protocol, the default weight-free Lab chroma histogram, and more.
 
 :class:`LabHistogramExtractor` is the default; :class:`ColorTextureExtractor` is the
 earlier colour-texture descriptor, kept for comparison.
@@ -271,37 +271,67 @@ def _lab_lut(l_bins: int, ab_bins: int, ab_lo: int, ab_hi: int) -> tuple[np.ndar
 
 
 class LabHistogramExtractor:
-    """Default weight-free instance descriptor: a joint CIELab colour histogram of the object.
+    """Default weight-free instance descriptor: a CIELab chroma histogram of the object.
 
     What it is: the object's pixels (those not black in the crop of
     :func:`~.crop.crop_object`; the one-pixel rim, mixed with the black
     background by resizing, is left out) are converted to 8-bit CIELab
-    (OpenCV, through a table over 6-bit RGB) and counted in a joint grid of
+    (OpenCV, through a table over 6-bit RGB) and counted in a grid of
     ``l_bins`` lightness x ``ab_bins`` x ``ab_bins`` chroma cells (a and b
-    clipped to ``ab_range``); cells no sRGB colour can reach are dropped. The histogram
+    clipped to ``ab_range``); cells no sRGB colour can reach are dropped. By
+    default ``l_bins = 1``: a histogram of chroma (a, b) alone. The histogram
     is L1-normalised, each bin capped at ``cap`` (a colour covering more than
     that fraction of the object counts as much as one covering exactly that:
     it matters *which* colours an object has more than how much of each, which
-    changes with the faces in view), raised to ``power`` (0.5: the Hellinger
-    mapping, so cosine compares histograms as the Bhattacharyya coefficient)
-    and L2-normalised.
+    changes with the faces in view), raised to ``power`` (below the Hellinger
+    mapping's 0.5, so that the colours an object shows in small amounts count
+    nearly as much as its main ones) and L2-normalised.
 
     Why: recognising the same *instance* across viewpoints without learned
-    weights. Lab's chroma plane separates print colours evenly (HSV hue is
-    unstable for whites and dark colours), a coarse lightness axis absorbs the
-    shading differences between faces lit at different angles, and a colour
-    histogram ignores the in-plane rotation and, mostly, the viewpoint. Tried
-    and left out, judged on the calibration recording (paper protocol, seed
-    1000; the benchmark's seed 0 was looked at too, by the same measures):
-    HSV histograms, colour layout grids, LBP and gradient-orientation
-    texture, silhouette shape measures, soft binning, data-free colour
-    vocabularies, 3 or 4 lightness bins, finer chroma cells, caps of 0.01 to
-    0.05 (0.03 kept); each lowered, or did not raise, the recall reached at
-    precision >= 0.98 (colour layouts and textures depend on the viewpoint
-    more than they tell objects apart at 128-pixel crops of objects that
-    span 60-120 pixels). The query time over a large memory grows with D, so
-    the grid is kept coarse (D = 110 by default). About 1 to 3 ms per 128 x 128
-    crop.
+    weights. A colour histogram ignores the in-plane rotation and, mostly, the
+    viewpoint; Lab's chroma plane separates print colours evenly (HSV hue is
+    unstable for whites and dark colours). Lightness is left out: the faces of
+    an object lit at different angles differ mostly in lightness, and a face
+    never seen before (the commonest cause of a missed recognition) is
+    recognised by the chroma it shares with the faces already seen. An odd
+    ``ab_bins`` puts the neutral axis (a = b = 128: whites, greys, blacks) in
+    the middle of a cell, so that the camera noise of neutral pixels does not
+    scatter them over four cells, as an even count does.
+
+    Figures (paper protocol, K = 64, 30 shuffles; delta calibrated on the
+    seed-1000 recording, recall at precision >= 0.98); the parameters were
+    chosen on that recording. There the chroma histogram (``l_bins = 1``,
+    9 x 9 cells, power 0.35, D = 75) reaches recall 0.962 (precision 0.990)
+    against 0.925 (precision 0.990) for the previous default (2 lightness x
+    8 x 8 cells, power 0.5, D = 110). Screened there, mostly by replays on
+    the raw view features (no clustering; the same figure for the kept
+    setting), and left out:
+
+    - even chroma counts (8 or 10 cells: recall 0.95 and 0.89); 2 or 3
+      lightness bins with 7 or 9 chroma cells (0.91 to 0.94); a joint
+      lightness-chroma block added with a weight (0.94 to 0.97, D = 122 to
+      139);
+    - powers 0.3 to 0.45 and caps 0.02 to 0.04 give 0.95 to 0.97, a plateau
+      whose middle is kept; 7 x 7 cells (D = 46) gave 0.966 at precision
+      0.987;
+    - two or three 7-cell grids shifted by a fraction of a cell, concatenated
+      (0.977 and 0.976, D = 89 and 128; on a 16-view recording of the same
+      seed 0.984 and 0.979): within the protocol's noise of the kept
+      setting, longer, and for two grids a calibrated delta that moved with
+      the recording (0.07 and 0.05). On the benchmark's seed 0 they gave
+      recall 0.924 (precision 0.942) and 0.975, so the seed-1000 ranking of
+      variants this close says little;
+    - added to the 2-lightness histogram: concentric rings around the
+      object's centre (0.87 to 0.89), colour co-occurrence pairs (0.90 to
+      0.92), an achromatic lightness block (0.90 to 0.92);
+    - earlier: HSV histograms, colour layout grids, LBP and
+      gradient-orientation texture, silhouette shape measures, soft binning
+      and data-free colour vocabularies (colour layouts and textures depend
+      on the viewpoint more than they tell objects apart at 128-pixel crops
+      of objects that span 60-120 pixels).
+
+    The query time over a large memory grows with D, so the grid is kept
+    coarse. About 0.5 to 3 ms per 128 x 128 crop.
 
     Parameters
     ----------
@@ -309,7 +339,7 @@ class LabHistogramExtractor:
         Side of the crops it is made for (other sizes work as they are: a
         histogram does not depend on the crop's size).
     l_bins, ab_bins : int
-        Grid of the histogram.
+        Grid of the histogram (lightness bins, chroma cells per axis).
     ab_range : (int, int)
         Range of OpenCV's 8-bit a and b (128 is neutral) spread over the
         ``ab_bins``; values outside go to the outer cells.
@@ -327,11 +357,11 @@ class LabHistogramExtractor:
     def __init__(
         self,
         input_size: int = 128,
-        l_bins: int = 2,
-        ab_bins: int = 8,
+        l_bins: int = 1,
+        ab_bins: int = 9,
         ab_range: tuple[int, int] = (64, 192),
         cap: float = 0.03,
-        power: float = 0.5,
+        power: float = 0.35,
     ) -> None:
         self.input_size = int(input_size)
         self.l_bins, self.ab_bins = int(l_bins), int(ab_bins)

@@ -37,12 +37,13 @@ RESNET_DELTA = 0.15
 #: the delta of largest mean recall whose mean precision is >= 0.98; K = 64,
 #: 30 shuffles, deltas 0.050 .. 0.120 by 0.005) on a recording of the paper's
 #: 55-task protocol with seed 1000, *not* the benchmark's seed 0, so that the
-#: benchmark's figures are not fitted to its own data. There: precision 1.000,
-#: recall 0.931 at 0.085; at 0.09 precision falls to 0.97 (a sugar box query
-#: matched to the bleach bottle's record, or the reverse: white and blue
-#: prints, which then merge). ``benchmarks/bench_recognition.py --calibrate``
-#: reruns it.
-DEFAULT_DELTA = 0.085
+#: benchmark's figures are not fitted to its own data. There: precision 0.990,
+#: recall 0.962 at 0.08; at 0.09 precision falls to 0.976 (a cracker box
+#: query showing its cream back and blue side matched to the sugar box's
+#: record, or a bleach bottle query to the sugar box's: blue and white
+#: prints, which then merge).
+#: ``benchmarks/bench_recognition.py --calibrate`` reruns it.
+DEFAULT_DELTA = 0.08
 #: Threshold of the earlier :class:`~.features.ColorTextureExtractor`
 #: (calibrated on a recording whose crops had texture mix-ups, see
 #: :mod:`lifelong_manip.experiments.recognition`).
@@ -100,8 +101,8 @@ class Recognizer:
     ``(R, m)`` similarities in cache), the maximum over the R rotations per
     centre, then the maximum per object with one ``np.maximum.reduceat`` over
     the contiguous rows; no Python loop over objects. Its cost is reading the
-    ``M x D x 4`` bytes of centres once (10,000 objects x 64 centres x D = 96 is
-    246 MB, tens of ms).
+    ``M x D x 4`` bytes of centres once (10,000 objects x 64 centres x D = 75,
+    the default extractor's, is 183 MB, tens of ms).
 
     Parameters
     ----------
