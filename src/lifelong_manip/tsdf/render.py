@@ -31,16 +31,18 @@ Cost of the fast path
 The model's points are stored in blocks of up to :data:`BLOCK_POINTS` points
 with similar normals (one bin of a cube map of normal directions), each with a
 cone bounding its normals. Per pose, a block whose cone faces away from the
-camera is skipped whole; the points of the others are projected in one
-branch-free loop that the compiler vectorises (position, splat size, corner and
-depth slopes), and their splats are z-buffered into a scratch image that stays
-in the core's cache; only the range a pose drew into is cleared and written
-out. The splats are about two pixels apart, and a z-buffer update per covered
-pixel and per overlapping splat (about two) is the rest of the cost: on 2 cores,
-625 poses of a 20 cm box 0.7 m away into a 160x160 RoI take about 50 ms
-(``benchmarks/bench_tsdf.py``), half of it projecting and half z-buffering.
-:func:`render_inliers` scores the scratch image against an observed depth
-instead of writing it, which is what the particle filter's weights need.
+camera is skipped whole; the points of the others (runs of consecutive blocks)
+are projected in one branch-free loop that the compiler vectorises (position,
+splat size, corner and depth slopes; about 3 ns a point), and their splats are
+z-buffered into a scratch image that stays in the core's cache; only the range
+a pose drew into is cleared and written out. The splats are about two pixels
+apart and three wide, so that each covered pixel is written about five times:
+for the 14k-point model of a 20 cm box 0.7 m away, one pose projects about 11k
+points and draws 7k splats, 55k pixel writes for 11k covered pixels. On 2 cores
+625 poses into a 160x160 RoI take about 48 ms (``benchmarks/bench_tsdf.py``),
+about 40 % projecting and 60 % z-buffering. :func:`render_inliers` scores the
+scratch image against an observed depth instead of writing it, which is what
+the particle filter's weights need.
 """
 
 from __future__ import annotations
