@@ -868,11 +868,12 @@ def _rasterise(n, w, splats, buf):
     Returns the flat range ``[lo, hi)`` drawn into (``lo >= hi``: nothing drawn).
 
     Pixel ``(dr, dc)`` of a splat gets ``z0 + dc * g_c + dr * g_r`` (summed row
-    by row in float32). Splats of up to 4 x 4 pixels take an unrolled path; wider
-    or taller ones are written a row at a time, four or eight lanes per row; lanes
-    past a splat's width carry :data:`_FAR` and so leave the pixels they touch as
-    they were (the scratch image has slack at its end for the last row). Indices
-    are unsigned, so that no negative-index wraparound is compiled in.
+    by row in float32). Splats of up to 4 x 4 pixels take an unrolled path of
+    four lanes a row; taller ones, and those up to eight pixels wide, are written
+    eight lanes a row, and wider ones four lanes at a time; lanes past a splat's
+    width carry :data:`_FAR` and so leave the pixels they touch as they were (the
+    scratch image has slack at its end for the last row). Indices are unsigned,
+    so that no negative-index wraparound is compiled in.
     """
     wu = numba.uint64(w)
     one, two, three, four = numba.uint64(1), numba.uint64(2), numba.uint64(3), numba.uint64(4)
@@ -906,19 +907,11 @@ def _rasterise(n, w, splats, buf):
                 z1 += g_r
                 z2 += g_r
                 z3 += g_r
-        elif n_c <= 4:
+        elif n_c <= 8:  # taller than four, or five to eight wide: eight lanes a row
             o1 = g_c if n_c > 1 else _FAR
             o2 = f2 * g_c if n_c > 2 else _FAR
             o3 = f3 * g_c if n_c > 3 else _FAR
-            for _ in range(n_r):
-                buf[b] = min(buf[b], z0)
-                buf[b + one] = min(buf[b + one], z0 + o1)
-                buf[b + two] = min(buf[b + two], z0 + o2)
-                buf[b + three] = min(buf[b + three], z0 + o3)
-                b += wu
-                z0 += g_r
-        elif n_c <= 8:
-            o1, o2, o3, o4 = g_c, f2 * g_c, f3 * g_c, f4 * g_c
+            o4 = f4 * g_c if n_c > 4 else _FAR
             o5 = f5 * g_c if n_c > 5 else _FAR
             o6 = f6 * g_c if n_c > 6 else _FAR
             o7 = f7 * g_c if n_c > 7 else _FAR
