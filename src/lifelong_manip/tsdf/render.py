@@ -116,7 +116,7 @@ BLOCK_POINTS = 128
 _RUN_POINTS = 1024  # most points set up and drawn in one go (consecutive blocks
 # that face the camera): their splat list (32 kB) stays in the first-level cache
 
-_NORMAL_BINS = 4  # per cube-map face and axis: 6 x 4 x 4 normal bins, cones of about 20 deg
+_NORMAL_BINS = 8  # per cube-map face and axis: 6 x 8 x 8 normal bins, cones of about 10 deg
 _MAX_PIXELS = 1 << 24  # a splat's flat pixel index is kept in float32, exact below 2^24
 
 
