@@ -37,9 +37,9 @@ splat size, corner and depth slopes; about 3 ns a point), and their splats are
 z-buffered into a scratch image that stays in the core's cache; only the range
 a pose drew into is cleared and written out. The splats are about two pixels
 apart and three wide, so that each covered pixel is written about five times:
-for the 14k-point model of a 20 cm box 0.7 m away, one pose projects about 11k
+for the 14k-point model of a 20 cm box 0.7 m away, one pose projects about 9k
 points and draws 7k splats, 55k pixel writes for 11k covered pixels. On 2 cores
-625 poses into a 160x160 RoI take about 48 ms (``benchmarks/bench_tsdf.py``),
+625 poses into a 160x160 RoI take about 42 ms (``benchmarks/bench_tsdf.py``),
 about 40 % projecting and 60 % z-buffering. :func:`render_inliers` scores the
 scratch image against an observed depth instead of writing it, which is what
 the particle filter's weights need.
