@@ -59,6 +59,8 @@ from scipy.spatial import cKDTree
 
 from ..geometry.camera import CameraModel
 from .raycast import raycast_kernel
+from .zbuffer import FAR as _FAR
+from .zbuffer import row_min8, splat_min4x4, store_fence, stream_depth8
 
 if TYPE_CHECKING:
     import trimesh
@@ -101,14 +103,17 @@ _RADIUS_CLIP = (0.5, 1.5)  # radii are kept within these multiples of the spacin
 _MIN_DEPTH = np.float32(1e-3)  # points nearer than 1 mm to the optical centre are skipped
 _MAX_SLOPE = np.float32(6.0)  # tangent-plane slope cap, pixel sizes per pixel (80 deg)
 _MIN_FORESHORTENING = np.float32(0.05)  # floor of 1 - n_x^2 (a splat side >= 0.22 of its disc)
-_FAR = np.float32(1e9)  # z-buffer value of an empty pixel while rendering (0 in the output)
 _EMPTY = np.float32(5e8)  # a z-buffer value above this is empty (splat lanes beyond a splat's
 # width carry _FAR plus a small slope, so they never win the min and never read as depth)
 # Fast-math flags of the splatting kernels: no reassociation, contraction or
 # approximate reciprocals, so that the vectorised loops and their scalar remainders
 # round alike and a pose renders the same whatever its place in a batch.
 _EXACT = {"nnan", "ninf", "nsz"}
-_PAD = 8  # scratch image slack: a splat row is written four lanes at a time
+_PAD = 8  # scratch image slack after three extra rows: every splat of up to 4 x 4 pixels
+# is written as four rows of four lanes, and a wider row eight lanes at a time
+_FIELDS = 8  # splat list fields: start, n_c, n_r (at most 4), z0, g_c, g_r, n_c, n_r (one
+# array, field-major)
+_SMALL = np.float32(4.0)  # splats up to 4 x 4 pixels take the branch-free path
 
 BLOCK_POINTS = 128
 """Most points per block of a :class:`SplatModel` (the unit of back-face culling)."""
@@ -657,8 +662,8 @@ def _scratch(starts, h, w):
     n_block = _RUN_POINTS
     for k in range(starts.shape[0] - 1):
         n_block = max(n_block, starts[k + 1] - starts[k])
-    buf = np.full(h * w + _PAD, _FAR, np.float32)
-    return buf, np.empty(8 * n_block, np.float32), np.zeros(2, np.int64)
+    buf = np.full(h * w + 3 * w + _PAD, _FAR, np.float32)
+    return buf, np.empty(_FIELDS * n_block, np.float32), np.zeros(2, np.int64)
 
 
 @njit(parallel=True, fastmath=_EXACT, error_model="numpy", cache=True)
@@ -671,16 +676,36 @@ def _splat_poses(soa, starts, cones, sphere, Ts, intr, window, out, n_chunks):
     n_poses, h, w = out.shape
     for chunk in prange(n_chunks):
         buf, splats, dirty = _scratch(starts, h, w)
-        zero = np.float32(0.0)
         for p in range(chunk * n_poses // n_chunks, (chunk + 1) * n_poses // n_chunks):
             _render_pose(soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats, dirty)
-            flat = out[p].reshape(h * w)
-            lo, hi = min(dirty[0], h * w), min(dirty[1], h * w)
-            flat[:lo] = zero
-            for q in range(lo, hi):
-                d = buf[q]
-                flat[q] = d if d < _EMPTY else zero
-            flat[max(hi, lo) :] = zero
+            _write_depth(buf, out[p].reshape(h * w))
+        store_fence()
+
+
+@njit(fastmath=_EXACT, error_model="numpy", cache=True)
+def _write_depth(buf, flat):
+    """``flat[q] = buf[q]`` where a pixel was drawn, else 0, for the whole image (numba).
+
+    One pass over the whole image, eight pixels at a time, stored with a
+    non-temporal hint (:func:`~.zbuffer.stream_depth8`): hundreds of poses'
+    images are far larger than the caches, and ordinary stores of them evict the
+    model and the scratch image, which made writing the output cost a quarter of
+    the render. A buffer that is not 4-byte aligned is written plainly.
+    """
+    n = flat.size
+    zero = np.float32(0.0)
+    address = flat.ctypes.data
+    head = min(((32 - address % 32) % 32) // 4, n) if address % 4 == 0 else n
+    for q in range(head):  # up to the first 32-byte boundary
+        d = buf[q]
+        flat[q] = d if d < _EMPTY else zero
+    n8 = (n - head) // 8
+    for k in range(n8):
+        q = numba.uint64(head + 8 * k)
+        stream_depth8(flat, q, buf, q, _EMPTY)
+    for q in range(head + 8 * n8, n):
+        d = buf[q]
+        flat[q] = d if d < _EMPTY else zero
 
 
 @njit(parallel=True, fastmath=_EXACT, error_model="numpy", cache=True)
@@ -729,7 +754,11 @@ def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, splats, di
     range the previous pose drew into (reset here, so that only it is cleared) and
     on return the range this pose drew into; outside it every pixel is empty.
     """
-    buf[dirty[0] : dirty[1]] = _FAR
+    # An unsigned index: a signed one compiles to a wraparound test and a scatter,
+    # and numba's slice fill is a scalar loop.
+    lo = numba.uint64(dirty[0])
+    for q in range(max(dirty[1] - dirty[0], 0)):
+        buf[lo + numba.uint64(q)] = _FAR
     dirty[0], dirty[1] = buf.size, 0
     if not _sphere_visible(sphere, T, intr, window):
         return
@@ -738,7 +767,7 @@ def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, splats, di
     e_norm = math.sqrt(ex * ex + ey * ey + ez * ez)
     # Consecutive blocks that face the camera are set up and drawn as one run of
     # up to _RUN_POINTS points: a call per block costs about as much as 30 points.
-    cap = splats.size // 8
+    cap = splats.size // _FIELDS
     s, e = 0, 0
     n_blocks = cones.shape[0]
     for k in range(n_blocks + 1):
@@ -750,8 +779,8 @@ def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, splats, di
             e = starts[k + 1]  # extend the run
             continue
         if e > s:
-            _setup_splats(soa, s, e, T, intr, window, w, splats)
-            lo, hi = _rasterise(e - s, w, splats, buf)
+            lo, hi, big = _setup_splats(soa, s, e, T, intr, window, w, splats)
+            _rasterise(e - s, big, w, splats, buf)
             dirty[0], dirty[1] = min(dirty[0], lo), max(dirty[1], hi)
         s, e = (starts[k], starts[k + 1]) if kept else (0, 0)
 
@@ -783,12 +812,23 @@ def _sphere_visible(sphere, T, intr, window):
 def _setup_splats(soa, s, e, T, intr, window, w, splats):
     """Project, cull and clip points ``s:e`` for pose ``T`` (numba; branch-free, vectorised).
 
-    Splat ``j`` (point ``s + j``) is ``splats[8 j : 8 j + 6] = (b, n_c, n_r, z0,
-    g_c, g_r)``: it covers ``n_r`` rows of ``n_c`` pixels from the flat scratch
-    index ``b`` (``n_r = 0``: nothing to draw), with depth ``z0 + g_c * dc + g_r *
-    dr`` at offset ``(dr, dc)``. All are float32 (the integers are exact below
-    2^24). One interleaved output array is what lets the compiler prove the loop
-    safe to vectorise.
+    Splat ``j`` (point ``s + j``) is ``(b, n_c4, n_r4, z0, g_c, g_r, n_c, n_r) =
+    splats[j + k * cap]`` for ``k = 0 .. 7`` and ``cap = splats.size // 8``: it
+    covers ``n_r`` rows of ``n_c`` pixels from the flat scratch index ``b``, with
+    depth ``z0 + g_c * dc + g_r * dr`` at offset ``(dr, dc)``; ``n_c4, n_r4`` are
+    its sizes clipped to 4. A splat with nothing to draw has ``b`` and all sizes
+    0 and ``z0 =`` :data:`_FAR`, so that the rasteriser can write it like any
+    other without a branch. All are float32 (the integers are exact below 2^24).
+    One output array, field-major, is what lets the compiler prove the loop safe
+    to vectorise without interleaving the fields across vector lanes.
+
+    Returns
+    -------
+    lo, hi : int
+        Flat range ``[lo, hi)`` of the scratch image the splats cover.
+    big : int
+        1 if any splat is larger than 4 pixels either way, else 0.
+        (Integer reductions: float ones keep the loop from vectorising.)
     """
     r00, r01, r02, t0, r10, r11, r12, t1, r20, r21, r22, t2, ex, ey, ez = _pose_terms(T)
     fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
@@ -810,6 +850,12 @@ def _setup_splats(soa, s, e, T, intr, window, w, splats):
     o4, o5 = o3 + n, o3 + n + n
     o6, o7 = o5 + n, o5 + n + n
     first = numba.uint64(s)
+    f1 = numba.uint64(splats.size // _FIELDS)
+    f2, f3 = f1 + f1, f1 + f1 + f1
+    f4, f5 = f3 + f1, f3 + f1 + f1
+    f6, f7 = f5 + f1, f5 + f1 + f1
+    lo, hi = np.int32(_MAX_PIXELS), np.int32(0)
+    largest = np.int32(0)  # the largest splat side, pixels
     for j in range(e - s):
         i = first + numba.uint64(j)
         px, py, pz = rows[i], rows[o1 + i], rows[o2 + i]
@@ -850,101 +896,64 @@ def _setup_splats(soa, s, e, T, intr, window, w, splats):
         k = z * z * z * inv
         g_c = min(max(n_x * k * inv_fx, -cap_u * z), cap_u * z)
         g_r = min(max(n_y * k * inv_fy, -cap_v * z), cap_v * z)
-        o = 8 * j
-        splats[o] = b
-        splats[o + 1] = n_c
-        splats[o + 2] = n_r
-        splats[o + 3] = z + g_c * (c_start - u) + g_r * (r_start - v)
-        splats[o + 4] = g_c
-        splats[o + 5] = g_r
-        splats[o + 6] = zero  # all eight lanes written: stored as whole vectors, not scattered
-        splats[o + 7] = zero
+        q = numba.uint64(j)
+        b = b if drawn else zero
+        splats[q] = b
+        splats[f1 + q] = min(n_c, _SMALL)
+        splats[f2 + q] = min(n_r, _SMALL)
+        splats[f3 + q] = z + g_c * (c_start - u) + g_r * (r_start - v) if drawn else _FAR
+        splats[f4 + q] = g_c
+        splats[f5 + q] = g_r
+        splats[f6 + q] = n_c
+        splats[f7 + q] = n_r
+        lo = min(lo, np.int32(b) if drawn else np.int32(_MAX_PIXELS))
+        hi = max(hi, np.int32(b + (n_r - one) * wf + n_c))  # at most -w for an undrawn splat
+        largest = max(largest, np.int32(max(n_c, n_r)))
+    return int(lo), int(hi), int(largest > 4)
 
 
 @njit(fastmath=_EXACT, error_model="numpy", cache=True)
-def _rasterise(n, w, splats, buf):
+def _rasterise(n, big, w, splats, buf):
     """Z-buffer ``n`` splats (from :func:`_setup_splats`) into the flat scratch image (numba).
 
-    Returns the flat range ``[lo, hi)`` drawn into (``lo >= hi``: nothing drawn).
-
-    Pixel ``(dr, dc)`` of a splat gets ``z0 + dc * g_c + dr * g_r`` (summed row
-    by row in float32). Splats of up to 4 x 4 pixels take an unrolled path of
-    four lanes a row; taller ones, and those up to eight pixels wide, are written
-    eight lanes a row, and wider ones four lanes at a time; lanes past a splat's
-    width carry :data:`_FAR` and so leave the pixels they touch as they were (the
-    scratch image has slack at its end for the last row). Indices are unsigned,
-    so that no negative-index wraparound is compiled in.
+    Pixel ``(dr, dc)`` of a splat gets ``z0 + dc * g_c + dr * g_r`` (the rows
+    summed in float32). Every splat's first 4 x 4 pixels (nearly all splats are
+    no larger) are written as four rows of four lanes by
+    :func:`~.zbuffer.splat_min4x4`, with no branch on its size or on whether it is
+    drawn at all: those branches are unpredictable and cost more than the writes.
+    Only when ``big`` a second pass writes the larger splats whole, eight
+    lanes at a time (the minimum makes writing a pixel twice harmless). Indices
+    are unsigned, so that no negative-index wraparound is compiled in.
     """
     wu = numba.uint64(w)
-    one, two, three, four = numba.uint64(1), numba.uint64(2), numba.uint64(3), numba.uint64(4)
-    five, six, seven = numba.uint64(5), numba.uint64(6), numba.uint64(7)
-    f2, f3, f4 = np.float32(2.0), np.float32(3.0), np.float32(4.0)
-    f5, f6, f7 = np.float32(5.0), np.float32(6.0), np.float32(7.0)
-    lo, hi = buf.size, 0
+    f1 = numba.uint64(splats.size // _FIELDS)
+    f2, f3 = f1 + f1, f1 + f1 + f1
+    f4, f5 = f3 + f1, f3 + f1 + f1
+    f6, f7 = f5 + f1, f5 + f1 + f1
     for j in range(n):
-        o = 8 * j
-        n_r = int(splats[o + 2])
-        if n_r == 0:
+        q = numba.uint64(j)
+        b = numba.uint64(int(splats[q]))
+        z0, g_c, g_r = splats[f3 + q], splats[f4 + q], splats[f5 + q]
+        splat_min4x4(buf, b, wu, z0, g_c, g_r, splats[f1 + q], splats[f2 + q])
+    if not big:
+        return
+    eight, f8 = numba.uint64(8), np.float32(8.0)
+    for j in range(n):  # only near the camera
+        q = numba.uint64(j)
+        n_c, n_r = int(splats[f6 + q]), int(splats[f7 + q])
+        if n_c <= 4 and n_r <= 4:
             continue
-        n_c = int(splats[o + 1])
-        start = int(splats[o])
-        lo = min(lo, start)
-        hi = max(hi, start + (n_r - 1) * w + n_c)
-        b = numba.uint64(start)
-        z0, g_c, g_r = splats[o + 3], splats[o + 4], splats[o + 5]
-        if n_c <= 4 and n_r <= 4:  # the common case, unrolled: no loop exit to mispredict
-            z1 = z0 + g_c if n_c > 1 else _FAR
-            z2 = z0 + f2 * g_c if n_c > 2 else _FAR
-            z3 = z0 + f3 * g_c if n_c > 3 else _FAR
-            for r in range(4):
-                if r < n_r:
-                    buf[b] = min(buf[b], z0)
-                    buf[b + one] = min(buf[b + one], z1)
-                    buf[b + two] = min(buf[b + two], z2)
-                    buf[b + three] = min(buf[b + three], z3)
-                b += wu
-                z0 += g_r
-                z1 += g_r
-                z2 += g_r
-                z3 += g_r
-        elif n_c <= 8:  # taller than four, or five to eight wide: eight lanes a row
-            o1 = g_c if n_c > 1 else _FAR
-            o2 = f2 * g_c if n_c > 2 else _FAR
-            o3 = f3 * g_c if n_c > 3 else _FAR
-            o4 = f4 * g_c if n_c > 4 else _FAR
-            o5 = f5 * g_c if n_c > 5 else _FAR
-            o6 = f6 * g_c if n_c > 6 else _FAR
-            o7 = f7 * g_c if n_c > 7 else _FAR
-            for _ in range(n_r):
-                buf[b] = min(buf[b], z0)
-                buf[b + one] = min(buf[b + one], z0 + o1)
-                buf[b + two] = min(buf[b + two], z0 + o2)
-                buf[b + three] = min(buf[b + three], z0 + o3)
-                buf[b + four] = min(buf[b + four], z0 + o4)
-                buf[b + five] = min(buf[b + five], z0 + o5)
-                buf[b + six] = min(buf[b + six], z0 + o6)
-                buf[b + seven] = min(buf[b + seven], z0 + o7)
-                b += wu
-                z0 += g_r
-        else:  # wider than eight: only very near the camera
-            o1, o2, o3, o4 = g_c, f2 * g_c, f3 * g_c, f4 * g_c
-            for _ in range(n_r):
-                q, zq = b, z0
-                stop = b + numba.uint64(n_c)
-                while q + four <= stop:
-                    buf[q] = min(buf[q], zq)
-                    buf[q + one] = min(buf[q + one], zq + o1)
-                    buf[q + two] = min(buf[q + two], zq + o2)
-                    buf[q + three] = min(buf[q + three], zq + o3)
-                    q += four
-                    zq += o4
-                left = stop - q
-                buf[q] = min(buf[q], zq if left > 0 else _FAR)
-                buf[q + one] = min(buf[q + one], zq + o1 if left > 1 else _FAR)
-                buf[q + two] = min(buf[q + two], zq + o2 if left > 2 else _FAR)
-                b += wu
-                z0 += g_r
-    return lo, hi
+        b = numba.uint64(int(splats[q]))
+        z0, g_c, g_r = splats[f3 + q], splats[f4 + q], splats[f5 + q]
+        for _ in range(n_r):
+            p, zp, left = b, z0, n_c
+            while left > 0:
+                row_min8(buf, p, zp, g_c, min(left, 8))
+                p += eight
+                zp += f8 * g_c
+                left -= 8
+            b += wu
+            z0 += g_r
 
 
 # ------------------------------------------------------------------ raycasting
