@@ -14,7 +14,14 @@ from the simulator (this is an evaluation of the TSDF alone, with known poses).
   ``integrate_ratio`` = ours / Open3D's. Open3D's ``VoxelBlockGrid`` ms per
   frame is printed for reference (it keeps only blocks near the surface and
   carves nothing).
-- ``render_ms``: median ms to render 625 poses into a 160x160 RoI (fast path).
+- ``render_ms``: median ms to render 625 poses into a 160x160 RoI with the fast
+  path, into one output buffer reused from call to call (``render_depth(...,
+  out=buf)``), as a renderer called in a loop would; ``render_alloc_ms`` the
+  same with a new output array every call: its 64 MB of fresh pages cost the
+  operating system about 9 ms on the machines here, whatever the renderer does.
+  ``raycast_ms`` is the reference path (ray marching the TSDF) on the same
+  poses, timed on 25 of them and scaled to 625, and ``render_speedup`` the
+  ratio raycast / fast path measured in the same run.
 - ``chamfer_mm``: symmetric Chamfer distance (mm) between the surface of the
   model (initialised from the torso camera's view, then fused with the other
   views) and the ground-truth mesh's points that some view saw.
@@ -42,7 +49,7 @@ from lifelong_manip.sim.sensor import RGBDSensor, default_camera
 from lifelong_manip.sim.tasks import Task
 from lifelong_manip.sim.world import SimWorld
 from lifelong_manip.tsdf import TSDFConfig, TSDFVolume
-from lifelong_manip.tsdf.render import SplatModel, render_depth
+from lifelong_manip.tsdf.render import SplatModel, raycast_depth, render_depth
 
 
 def capture_views(n_views: int, seed: int):
@@ -169,8 +176,14 @@ def open3d_figures(frames, centre, size, config):
     return uniform_ms, uniform_voxels, 1000 * float(np.median(vbg_times))
 
 
-def render_figure(volume, frame, n_poses=625, roi_size=160, repeats=10):
-    """Median ms to render ``n_poses`` perturbed poses into a roi_size^2 RoI (fast path)."""
+def render_figure(volume, frame, n_poses=625, roi_size=160, repeats=10, n_raycast=25):
+    """Fast-path render times of ``n_poses`` perturbed poses into a roi_size^2 RoI.
+
+    Returns ``(reused_ms, alloc_ms, raycast_ms, n_points)``: medians over
+    ``repeats`` calls into a reused output buffer and into a new array each call,
+    and the reference raycast's time for ``n_raycast`` of the poses, scaled to
+    ``n_poses``.
+    """
     model = SplatModel.from_volume(volume)
     T_cam_obj = frame.camera.T_cam_world @ volume.T_world_obj
     rng = np.random.default_rng(1)
@@ -183,13 +196,26 @@ def render_figure(volume, frame, n_poses=625, roi_size=160, repeats=10):
     x0 = int(np.clip(uv[0, 0] - roi_size / 2, 0, frame.camera.width - roi_size))
     y0 = int(np.clip(uv[0, 1] - roi_size / 2, 0, frame.camera.height - roi_size))
     roi = (x0, y0, roi_size, roi_size)
-    render_depth(model, Ts, frame.camera, roi)  # JIT warm-up
-    times = []
+    out = render_depth(model, Ts, frame.camera, roi)  # JIT warm-up
+    reused, fresh = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        render_depth(model, Ts, frame.camera, roi, out=out)
+        reused.append(time.perf_counter() - t0)
     for _ in range(repeats):
         t0 = time.perf_counter()
         render_depth(model, Ts, frame.camera, roi)
-        times.append(time.perf_counter() - t0)
-    return 1000 * float(np.median(times)), len(model.points)
+        fresh.append(time.perf_counter() - t0)
+    raycast_depth(volume, Ts[:2], frame.camera, roi)  # JIT warm-up
+    t0 = time.perf_counter()
+    raycast_depth(volume, Ts[:n_raycast], frame.camera, roi)
+    raycast_ms = 1000 * (time.perf_counter() - t0) * n_poses / n_raycast
+    return (
+        1000 * float(np.median(reused)),
+        1000 * float(np.median(fresh)),
+        raycast_ms,
+        len(model.points),
+    )
 
 
 def main() -> None:
@@ -223,7 +249,7 @@ def main() -> None:
     fused_world = points @ T[:3, :3].T + T[:3, 3]
     gt_seen = seen_ground_truth(mesh, frames, seen_depths)
     chamfer_mm = 1000 * chamfer_symmetric(fused_world, gt_seen)
-    render_ms, n_splats = render_figure(volume, frames[0])
+    render_ms, render_alloc_ms, raycast_ms, n_splats = render_figure(volume, frames[0])
 
     o3d_ms = o3d_ns = vbg_ms = ratio = None
     if not args.no_open3d:
@@ -254,6 +280,9 @@ def main() -> None:
         ("ratio ours / Open3D per voxel", ratio),
         ("Open3D VoxelBlockGrid ms / frame", vbg_ms),
         (f"render 625 poses, 160x160 ms ({n_splats} pts)", render_ms),
+        ("  the same, new output array each", render_alloc_ms),
+        ("  raycast (reference path) ms", raycast_ms),
+        ("  speedup fast path / raycast", raycast_ms / render_ms),
         ("chamfer mm (symmetric, seen part)", chamfer_mm),
         ("U after all / U after first view", u_last / u_first),
         ("saved model file MB", saved_mb),
@@ -270,6 +299,9 @@ def main() -> None:
                 "integrate_ratio": ratio,
                 "open3d_voxelblockgrid_ms": vbg_ms,
                 "render_ms": render_ms,
+                "render_alloc_ms": render_alloc_ms,
+                "raycast_ms": raycast_ms,
+                "render_speedup": raycast_ms / render_ms,
                 "chamfer_mm": chamfer_mm,
                 "u_shrink": u_last / u_first,
                 "volume_mib": volume.nbytes / 2**20,

@@ -327,3 +327,41 @@ def test_back_face_blocks_bound_their_points(box):
     assert np.all(facing <= bound + 1e-9)
     # the bound culls: for a far eye, some whole blocks face away
     assert np.any(bound < 0)
+
+
+def _look_at(eye, target):
+    """``T_cam_obj`` of a camera at ``eye`` (object frame) looking at ``target``."""
+    z = (target - eye) / np.linalg.norm(target - eye)
+    x = np.cross(z, [0.0, 0.0, 1.0] if abs(z[2]) < 0.9 else [1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    T_obj_cam = np.eye(4)
+    T_obj_cam[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)
+    T_obj_cam[:3, 3] = eye
+    return np.linalg.inv(T_obj_cam)
+
+
+@pytest.mark.parametrize(("away_deg", "drawn"), [(3.0, False), (-3.0, True)])
+def test_a_block_whose_mean_normal_faces_away_is_culled(camera, away_deg, drawn):
+    """One block of normals spread over 12 degrees, its mean turned 3 degrees away from
+    the camera: some points face the camera, none is drawn; turned 3 degrees towards
+    it, the block is drawn."""
+    rng = np.random.default_rng(7)
+    g = 0.003 * np.arange(-5, 6)
+    xx, yy = np.meshgrid(g, g)
+    points = np.stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)], axis=1)
+    slopes = rng.uniform(0.26, 0.49, (len(points), 2))  # one cube-map cell of +z
+    normals = np.concatenate([slopes, np.ones((len(points), 1))], axis=1)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    model = SplatModel(points, normals, spacing=0.003)
+    assert model._cones.shape[0] == 1  # a single block
+    mean = model._cones[0, :3].astype(np.float64)
+    side = np.cross(mean, [1.0, -1.0, 0.0])
+    side /= np.linalg.norm(side)  # perpendicular to the mean normal
+    angle = np.radians(away_deg)
+    view = np.cos(angle) * side - np.sin(angle) * mean  # from the patch to the camera
+    eye = points.mean(axis=0) + 0.4 * view
+    facing = ((eye - points) * normals).sum(axis=1)
+    assert np.any(facing > 0) and np.any(facing < 0)  # per point, some would be drawn
+    T = _look_at(eye, points.mean(axis=0))
+    depth = render_depth(model, T, camera, (0, 0, camera.width, camera.height))[0]
+    assert np.any(depth > 0) == drawn

@@ -121,6 +121,8 @@ BLOCK_POINTS = 128
 _RUN_POINTS = 1024  # most points set up and drawn in one go (consecutive blocks
 # that face the camera): their splat list (32 kB) stays in the first-level cache
 
+_COHERENT = np.float32(0.5)  # blocks with normals within this of their mean (about 29 deg)
+# are culled by the mean normal alone (see _render_pose)
 _NORMAL_BINS = 8  # per cube-map face and axis: 6 x 8 x 8 normal bins, cones of about 10 deg
 _MAX_PIXELS = 1 << 24  # a splat's flat pixel index is kept in float32, exact below 2^24
 
@@ -370,7 +372,7 @@ def _pack_blocks(
     d = np.einsum("ij,ij->i", p64, n64)
     soa[6] = d
     soa[7] = radii[order]
-    cones = np.zeros((len(starts) - 1, 5), dtype=np.float32)
+    cones = np.zeros((len(starts) - 1, 8), dtype=np.float32)
     for k, (lo, hi) in enumerate(zip(starts[:-1], starts[1:], strict=True)):
         mean = n64[lo:hi].mean(axis=0)
         norm = np.linalg.norm(mean)
@@ -379,7 +381,8 @@ def _pack_blocks(
         d_min = d[lo:hi].min()
         # Margins for float32 rounding in the kernel: a block is culled only when it
         # faces away by more than about 10 micrometres.
-        cones[k] = (*a, delta * (1.0 + 1e-4) + 1e-6, d_min - 1e-5 * (1.0 + abs(d_min)))
+        cones[k, :5] = (*a, delta * (1.0 + 1e-4) + 1e-6, d_min - 1e-5 * (1.0 + abs(d_min)))
+        cones[k, 5:] = p64[lo:hi].mean(axis=0)
     return soa, starts, cones
 
 
@@ -775,6 +778,11 @@ def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, splats, di
         if k < n_blocks:
             bound = cones[k, 0] * ex + cones[k, 1] * ey + cones[k, 2] * ez
             kept = bound + cones[k, 3] * e_norm - cones[k, 4] >= 0  # else all face away
+            if kept and cones[k, 3] < _COHERENT:
+                # Back-face culling by the block's mean normal, a better estimate of
+                # the surface's orientation than each point's own.
+                dx, dy, dz = ex - cones[k, 5], ey - cones[k, 6], ez - cones[k, 7]
+                kept = cones[k, 0] * dx + cones[k, 1] * dy + cones[k, 2] * dz >= 0
         if kept and starts[k] == e and starts[k + 1] - s <= cap:
             e = starts[k + 1]  # extend the run
             continue
