@@ -314,7 +314,7 @@ def test_inliers_match_counts_on_the_rendered_images(box, camera):
 def test_back_face_blocks_bound_their_points(box):
     """Every point's n . (e - p) is at most its block's bound, for any optical centre."""
     model = SplatModel.from_volume(box)
-    soa, starts, cones = model._soa, model._starts, model._cones
+    soa, starts, cones = model._soa, model._starts, model._cones.T
     assert starts[0] == 0 and starts[-1] == model.n_points
     assert np.diff(starts).max() <= BLOCK_POINTS
     rng = np.random.default_rng(5)
@@ -353,8 +353,8 @@ def test_a_block_whose_mean_normal_faces_away_is_culled(camera, away_deg, drawn)
     normals = np.concatenate([slopes, np.ones((len(points), 1))], axis=1)
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     model = SplatModel(points, normals, spacing=0.003)
-    assert model._cones.shape[0] == 1  # a single block
-    mean = model._cones[0, :3].astype(np.float64)
+    assert model._cones.shape[1] == 1  # a single block
+    mean = model._cones[:3, 0].astype(np.float64)
     side = np.cross(mean, [1.0, -1.0, 0.0])
     side /= np.linalg.norm(side)  # perpendicular to the mean normal
     angle = np.radians(away_deg)

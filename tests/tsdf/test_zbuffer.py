@@ -4,7 +4,7 @@ import numba
 import numpy as np
 import pytest
 
-from lifelong_manip.tsdf.zbuffer import FAR, row_min8, splat_min4x4, store_fence, stream_depth8
+from lifelong_manip.tsdf.zbuffer import FAR, drain_depth8, row_min8, splat_min4x4, store_fence
 
 W = 11  # image row length
 H = 7
@@ -30,10 +30,10 @@ def _row(buf, start, z0, g_c, count):
 
 
 @numba.njit
-def _stream(dst, src, empty):
+def _drain(dst, src, empty):
     for k in range(dst.size // 8):
         q = numba.uint64(8 * k)
-        stream_depth8(dst, q, src, q, np.float32(empty))
+        drain_depth8(dst, q, src, q, np.float32(empty))
     store_fence()
 
 
@@ -47,6 +47,8 @@ def _image(rng):
 @pytest.mark.parametrize("n_c", [0, 1, 2, 3, 4])
 @pytest.mark.parametrize("n_r", [0, 1, 2, 3, 4])
 def test_splat_min4x4_writes_exactly_its_rectangle(n_c, n_r):
+    if n_r == 0:
+        n_c = 0  # the intrinsic's contract: an empty splat has no columns either
     rng = np.random.default_rng(10 * n_c + n_r)
     buf = _image(rng)
     r0, c0 = 2, 5
@@ -82,11 +84,13 @@ def test_row_min8_writes_count_lanes(count):
     np.testing.assert_allclose(buf, expected, rtol=1e-6, atol=0)
 
 
-def test_stream_depth8_keeps_depths_and_zeroes_empty_pixels():
+def test_drain_depth8_moves_depths_and_empties_the_scratch():
     rng = np.random.default_rng(3)
     src = np.where(rng.random(64) < 0.5, rng.uniform(0.2, 3.0, 64), FAR).astype(np.float32)
+    expected = np.where(src < 5e8, src, 0.0)
     raw = np.full(64 + 8, -1.0, np.float32)
     offset = (-raw.ctypes.data % 32) // 4  # the intrinsic needs a 32-byte aligned target
     dst = raw[offset : offset + 64]
-    _stream(dst, src, 5e8)
-    np.testing.assert_array_equal(dst, np.where(src < 5e8, src, 0.0))
+    _drain(dst, src, 5e8)
+    np.testing.assert_array_equal(dst, expected)
+    assert np.all(src == FAR)

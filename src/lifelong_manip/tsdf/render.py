@@ -60,7 +60,7 @@ from scipy.spatial import cKDTree
 from ..geometry.camera import CameraModel
 from .raycast import raycast_kernel
 from .zbuffer import FAR as _FAR
-from .zbuffer import row_min8, splat_min4x4, store_fence, stream_depth8
+from .zbuffer import drain_depth8, row_min8, splat_min4x4, store_fence
 
 if TYPE_CHECKING:
     import trimesh
@@ -334,12 +334,13 @@ def _pack_blocks(
         Rows ``px, py, pz, nx, ny, nz, n . p, radius`` of the points in block order.
     starts : (n_blocks + 1,) int64
         Block ``k`` holds columns ``starts[k]:starts[k + 1]`` of ``soa``.
-    cones : (n_blocks, 5) float32
-        ``(a, delta, d_min)`` per block: every normal ``n`` of the block has
-        ``|n - a| <= delta`` and every point ``n . p >= d_min``, so that
-        ``n . (e - p) <= a . e + delta |e| - d_min`` for any optical centre ``e``:
-        when the right side is negative the whole block faces away. Points with a
-        zero normal get their own blocks, which are never culled.
+    cones : (8, n_blocks) float32
+        Rows ``(a (3), delta, d_min, c (3))``, one column per block: every normal
+        ``n`` of the block has ``|n - a| <= delta`` and every point ``n . p >=
+        d_min``, so that ``n . (e - p) <= a . e + delta |e| - d_min`` for any
+        optical centre ``e``: when the right side is negative the whole block
+        faces away. ``a`` is the block's mean normal and ``c`` its centroid. Points
+        with a zero normal get their own blocks, which are never culled.
     """
     n = len(points)
     p64, n64 = points.astype(np.float64), normals.astype(np.float64)
@@ -383,7 +384,7 @@ def _pack_blocks(
         # faces away by more than about 10 micrometres.
         cones[k, :5] = (*a, delta * (1.0 + 1e-4) + 1e-6, d_min - 1e-5 * (1.0 + abs(d_min)))
         cones[k, 5:] = p64[lo:hi].mean(axis=0)
-    return soa, starts, cones
+    return soa, starts, np.ascontiguousarray(cones.T)
 
 
 def _bounding_sphere(points: np.ndarray, radii: np.ndarray) -> np.ndarray:
@@ -660,13 +661,15 @@ def _prepare_splats(model, Ts_cam_obj, camera, roi):
 @njit(fastmath=_EXACT, error_model="numpy", cache=True)
 def _scratch(starts, h, w):
     """One thread's scratch: an empty ``h x w`` image (plus slack), the splat list of
-    the largest run of blocks and the drawn range ``[lo, hi)`` (empty).
+    the largest run of blocks, a flag per block and the drawn range ``[lo, hi)``
+    (empty).
     """
     n_block = _RUN_POINTS
     for k in range(starts.shape[0] - 1):
         n_block = max(n_block, starts[k + 1] - starts[k])
     buf = np.full(h * w + 3 * w + _PAD, _FAR, np.float32)
-    return buf, np.empty(_FIELDS * n_block, np.float32), np.zeros(2, np.int64)
+    splats = np.empty(_FIELDS * n_block, np.float32)
+    return buf, splats, np.empty(starts.shape[0] - 1, np.float32), np.zeros(2, np.int64)
 
 
 @njit(parallel=True, fastmath=_EXACT, error_model="numpy", cache=True)
@@ -678,22 +681,26 @@ def _splat_poses(soa, starts, cones, sphere, Ts, intr, window, out, n_chunks):
     """
     n_poses, h, w = out.shape
     for chunk in prange(n_chunks):
-        buf, splats, dirty = _scratch(starts, h, w)
+        buf, splats, flags, dirty = _scratch(starts, h, w)
         for p in range(chunk * n_poses // n_chunks, (chunk + 1) * n_poses // n_chunks):
-            _render_pose(soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats, dirty)
-            _write_depth(buf, out[p].reshape(h * w))
+            _render_pose(
+                soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats, flags, dirty
+            )
+            _drain_depth(buf, out[p].reshape(h * w), dirty)
         store_fence()
 
 
 @njit(fastmath=_EXACT, error_model="numpy", cache=True)
-def _write_depth(buf, flat):
-    """``flat[q] = buf[q]`` where a pixel was drawn, else 0, for the whole image (numba).
+def _drain_depth(buf, flat, dirty):
+    """``flat[q] = buf[q]`` where a pixel was drawn, else 0, and the scratch image
+    ``buf`` cleared, for the whole image (numba).
 
-    One pass over the whole image, eight pixels at a time, stored with a
-    non-temporal hint (:func:`~.zbuffer.stream_depth8`): hundreds of poses'
-    images are far larger than the caches, and ordinary stores of them evict the
-    model and the scratch image, which made writing the output cost a quarter of
-    the render. A buffer that is not 4-byte aligned is written plainly.
+    One pass over the whole image, eight pixels at a time
+    (:func:`~.zbuffer.drain_depth8`), the output stored with a non-temporal
+    hint: hundreds of poses' images are far larger than the caches, and ordinary
+    stores of them evict the model and the scratch image, which made writing the
+    output cost a quarter of the render. A buffer that is not 4-byte aligned is
+    written plainly. ``dirty`` is set to the empty range.
     """
     n = flat.size
     zero = np.float32(0.0)
@@ -702,13 +709,16 @@ def _write_depth(buf, flat):
     for q in range(head):  # up to the first 32-byte boundary
         d = buf[q]
         flat[q] = d if d < _EMPTY else zero
+        buf[q] = _FAR
     n8 = (n - head) // 8
     for k in range(n8):
         q = numba.uint64(head + 8 * k)
-        stream_depth8(flat, q, buf, q, _EMPTY)
+        drain_depth8(flat, q, buf, q, _EMPTY)
     for q in range(head + 8 * n8, n):
         d = buf[q]
         flat[q] = d if d < _EMPTY else zero
+        buf[q] = _FAR
+    dirty[0], dirty[1] = buf.size, 0
 
 
 @njit(parallel=True, fastmath=_EXACT, error_model="numpy", cache=True)
@@ -720,18 +730,20 @@ def _splat_inliers(
     h, w = observed.shape
     obs = observed.reshape(h * w)
     for chunk in prange(n_chunks):
-        buf, splats, dirty = _scratch(starts, h, w)
+        buf, splats, flags, dirty = _scratch(starts, h, w)
         for p in range(chunk * n_poses // n_chunks, (chunk + 1) * n_poses // n_chunks):
-            _render_pose(soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats, dirty)
-            n_in = 0
-            n_drawn = 0
-            for q in range(dirty[0], min(dirty[1], h * w)):
-                d = buf[q]
-                o = obs[q]
-                if d < _EMPTY:
-                    n_drawn += 1
-                    if o > 0 and abs(d - o) < threshold:
-                        n_in += 1
+            _render_pose(
+                soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats, flags, dirty
+            )
+            # Branch-free with unsigned indices, so that the loop vectorises.
+            n_in, n_drawn = 0, 0
+            lo = numba.uint64(dirty[0])
+            for k in range(max(min(dirty[1], h * w) - dirty[0], 0)):
+                q = lo + numba.uint64(k)
+                d, o = buf[q], obs[q]
+                hit = d < _EMPTY
+                n_drawn += hit
+                n_in += hit & (o > 0) & (abs(d - o) < threshold)
             inliers[p] = n_in
             drawn[p] = n_drawn
 
@@ -749,7 +761,7 @@ def _pose_terms(T):
 
 
 @njit(fastmath=_EXACT, error_model="numpy", cache=True)
-def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, splats, dirty):
+def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, splats, flags, dirty):
     """Z-buffer one pose ``T (4, 4) float32`` into the scratch image ``buf`` (numba).
 
     ``buf`` holds ``h * w`` pixels (plus slack) of the RoI, row-major; empty
@@ -767,22 +779,14 @@ def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, splats, di
         return
     terms = _pose_terms(T)
     ex, ey, ez = terms[12], terms[13], terms[14]
-    e_norm = math.sqrt(ex * ex + ey * ey + ez * ez)
     # Consecutive blocks that face the camera are set up and drawn as one run of
     # up to _RUN_POINTS points: a call per block costs about as much as 30 points.
     cap = splats.size // _FIELDS
     s, e = 0, 0
-    n_blocks = cones.shape[0]
+    n_blocks = cones.shape[1]
+    _facing_blocks(cones, ex, ey, ez, flags)
     for k in range(n_blocks + 1):
-        kept = False
-        if k < n_blocks:
-            bound = cones[k, 0] * ex + cones[k, 1] * ey + cones[k, 2] * ez
-            kept = bound + cones[k, 3] * e_norm - cones[k, 4] >= 0  # else all face away
-            if kept and cones[k, 3] < _COHERENT:
-                # Back-face culling by the block's mean normal, a better estimate of
-                # the surface's orientation than each point's own.
-                dx, dy, dz = ex - cones[k, 5], ey - cones[k, 6], ez - cones[k, 7]
-                kept = cones[k, 0] * dx + cones[k, 1] * dy + cones[k, 2] * dz >= 0
+        kept = k < n_blocks and flags[k] > 0
         if kept and starts[k] == e and starts[k + 1] - s <= cap:
             e = starts[k + 1]  # extend the run
             continue
@@ -791,6 +795,31 @@ def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, splats, di
             _rasterise(e - s, big, w, splats, buf)
             dirty[0], dirty[1] = min(dirty[0], lo), max(dirty[1], hi)
         s, e = (starts[k], starts[k + 1]) if kept else (0, 0)
+
+
+@njit(fastmath=_EXACT, error_model="numpy", cache=True)
+def _facing_blocks(cones, ex, ey, ez, flags):
+    """``flags[k] = 1`` where block ``k`` may face the optical centre ``e``, else 0 (numba).
+
+    A block is culled when its cone bound shows that every point faces away, and,
+    if its normals are coherent (within :data:`_COHERENT` of their mean), when its
+    mean normal faces away from the ray to its centroid: a better estimate of the
+    surface's orientation than each point's own normal, which drops the few
+    points near a face's silhouette that noise turned towards the camera. One
+    branch-free loop over the field-major ``cones (8, n_blocks)``, vectorised.
+    """
+    e_norm = math.sqrt(ex * ex + ey * ey + ez * ez)
+    rows = cones.reshape(cones.size)
+    n = numba.uint64(cones.shape[1])
+    zero = np.float32(0.0)
+    for j in range(cones.shape[1]):
+        k = numba.uint64(j)
+        ax, ay, az = rows[k], rows[n + k], rows[n + n + k]
+        delta, d_min = rows[3 * n + k], rows[4 * n + k]
+        dx, dy, dz = ex - rows[5 * n + k], ey - rows[6 * n + k], ez - rows[7 * n + k]
+        front = ax * ex + ay * ey + az * ez + delta * e_norm - d_min >= zero
+        toward = ax * dx + ay * dy + az * dz >= zero
+        flags[k] = np.float32(1.0) if front & ((delta >= _COHERENT) | toward) else zero
 
 
 @njit(fastmath=_EXACT, error_model="numpy", cache=True)

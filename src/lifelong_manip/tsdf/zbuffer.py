@@ -24,7 +24,7 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-__all__ = ["FAR", "row_min8", "splat_min4x4", "store_fence", "stream_depth8"]
+__all__ = ["FAR", "drain_depth8", "row_min8", "splat_min4x4", "store_fence"]
 
 FAR = np.float32(1e9)
 """Depth that never wins the minimum: what an empty pixel holds while rendering."""
@@ -101,7 +101,8 @@ def splat_min4x4(typingctx, buf, start, w, z0, g_c, g_r, n_c, n_r):
     and the splat covers ``n_r`` rows of ``n_c`` pixels from flat index
     ``start`` (uint64), with depth ``z0 + dc * g_c + dr * g_r`` at offset
     ``(dr, dc)``; all of ``z0, g_c, g_r, n_c, n_r`` are float32 and ``n_c, n_r``
-    in ``[0, 4]``. All four rows of four lanes are loaded and stored, with
+    in ``[0, 4]``, with ``n_c = 0`` whenever ``n_r = 0`` (the first row is masked
+    by ``n_c`` alone). All four rows of four lanes are loaded and stored, with
     :data:`FAR` in the lanes outside the splat; no branch depends on its size.
     """
     if not _is_float32_vector(buf):
@@ -113,8 +114,6 @@ def splat_min4x4(typingctx, buf, start, w, z0, g_c, g_r, n_c, n_r):
         data = context.make_array(sig.args[0])(context, builder, image).data
         vector = ir.VectorType(_F32, 4)
         far = ir.Constant(vector, [float(FAR)] * 4)
-        drawn = builder.fcmp_ordered(">", rows, ir.Constant(_F32, 0.0))
-        cols = builder.select(drawn, cols, ir.Constant(_F32, 0.0))  # n_r = 0: no lane at all
         row = _row_depths(builder, depth, slope_c, cols, 4)
         step = _broadcast(builder, slope_r, 4)
         rows_v = _broadcast(builder, rows, 4)
@@ -155,12 +154,14 @@ def row_min8(typingctx, buf, start, z0, g_c, count):
 
 
 @intrinsic
-def stream_depth8(typingctx, dst, i, src, j, empty):
-    """``dst[i : i + 8] = where(src[j : j + 8] < empty, src[j : j + 8], 0)`` (numba intrinsic).
+def drain_depth8(typingctx, dst, i, src, j, empty):
+    """Move eight pixels from a scratch image to an output (numba intrinsic).
 
-    The eight pixels are stored with a non-temporal hint, so that an output many
-    times larger than the caches does not evict the renderer's working set;
-    ``dst[i:]`` must be 32-byte aligned (``i``, ``j`` uint64; ``empty`` float32).
+    ``dst[i : i + 8] = where(src[j : j + 8] < empty, src[j : j + 8], 0)``, then
+    ``src[j : j + 8] =`` :data:`FAR` (empty again). The output is stored with a
+    non-temporal hint, so that an output many times larger than the caches does
+    not evict the renderer's working set; ``dst[i:]`` must be 32-byte aligned
+    (``i``, ``j`` uint64; ``empty`` float32).
     """
     if not (_is_float32_vector(dst) and _is_float32_vector(src)):
         return None
@@ -177,6 +178,8 @@ def stream_depth8(typingctx, dst, i, src, j, empty):
         pointer = builder.bitcast(builder.gep(out_data, [out_index]), vector.as_pointer())
         store = builder.store(kept, pointer, align=32)
         store.set_metadata("nontemporal", builder.module.add_metadata([ir.Constant(_I32, 1)]))
+        source = builder.bitcast(builder.gep(data, [index]), vector.as_pointer())
+        builder.store(ir.Constant(vector, [float(FAR)] * 8), source, align=4)
         return context.get_dummy_value()
 
     return sig, codegen
@@ -184,7 +187,7 @@ def stream_depth8(typingctx, dst, i, src, j, empty):
 
 @intrinsic
 def store_fence(typingctx):
-    """Order the non-temporal stores of :func:`stream_depth8` before any later store.
+    """Order the non-temporal stores of :func:`drain_depth8` before any later store.
 
     Call it once after a thread's last streamed store, so that the output is
     complete when the thread hands it back (``sfence`` on x86-64, a sequentially
