@@ -30,19 +30,24 @@ Cost of the fast path
 ---------------------
 The model's points are stored in blocks of up to :data:`BLOCK_POINTS` points
 with similar normals (one bin of a cube map of normal directions), each with a
-cone bounding its normals. Per pose, a block whose cone faces away from the
-camera is skipped whole; the points of the others (runs of consecutive blocks)
-are projected in one branch-free loop that the compiler vectorises (position,
-splat size, corner and depth slopes; about 3 ns a point), and their splats are
-z-buffered into a scratch image that stays in the core's cache; only the range
-a pose drew into is cleared and written out. The splats are about two pixels
-apart and three wide, so that each covered pixel is written about five times:
-for the 14k-point model of a 20 cm box 0.7 m away, one pose projects about 9k
-points and draws 7k splats, 55k pixel writes for 11k covered pixels. On 2 cores
-625 poses into a 160x160 RoI take about 42 ms (``benchmarks/bench_tsdf.py``),
-about 40 % projecting and 60 % z-buffering. :func:`render_inliers` scores the
-scratch image against an observed depth instead of writing it, which is what
-the particle filter's weights need.
+cone bounding its normals, its mean normal and its centroid. Per pose, one
+vectorised pass over the blocks culls those whose cone faces away from the
+camera and those whose mean normal does (a better estimate of the surface's
+orientation than each noisy point normal near a silhouette). The points of the
+others, in runs of consecutive blocks, are projected in one branch-free loop
+that the compiler vectorises (position, splat size, corner and depth slopes,
+written field-major), and their splats are z-buffered into a scratch image
+that stays in the core's cache, each splat of up to 4 x 4 pixels as four rows
+of four vector lanes with no branch on its size (:mod:`.zbuffer`). One last
+pass moves the image to the output with non-temporal stores and clears the
+scratch. For the 14k-point model of a 20 cm box 0.7 m away, one pose projects
+about 7k points (about 2.5 ns each) and draws nearly as many splats (about
+3 ns each) for 11.5k covered pixels. On 2 cores 625 poses into a 160x160 RoI
+take about 15.5 ms into a reused output buffer and about 24 ms into a new
+one, whose 64 MB of fresh pages the operating system must provide
+(``benchmarks/bench_tsdf.py``). :func:`render_inliers` scores the scratch
+image against an observed depth instead of writing it, which is what the
+particle filter's weights need.
 """
 
 from __future__ import annotations
@@ -88,8 +93,9 @@ pixel, so 3 mm (three 1 mm voxels) is two pixels and a splat seen face on covers
 3 x 3 pixels there (its disc has a radius of 0.71 spacings). A 20 cm box
 (0.11 m² of surface) keeps about 12k points, half of which face any camera.
 Finer spacing costs time roughly in proportion to the number of points and adds
-little to a depth likelihood at that distance; coarser spacing is faster (4 mm:
-about 7k points) but widens the silhouette, by up to a disc radius.
+little to a depth likelihood at that distance. Coarser spacing is hardly faster
+(4 mm: 8.8k points for the benchmark's fused box, about 10 % faster, as more
+splats exceed 4 x 4 pixels) and widens the silhouette, by up to a disc radius.
 """
 
 MAX_SPLAT_PIXELS = 16
