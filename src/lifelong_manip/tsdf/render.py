@@ -772,8 +772,9 @@ def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, splats, fl
 
     ``buf`` holds ``h * w`` pixels (plus slack) of the RoI, row-major; empty
     pixels are above :data:`_EMPTY` afterwards. ``dirty = [lo, hi)`` is the flat
-    range the previous pose drew into (reset here, so that only it is cleared) and
-    on return the range this pose drew into; outside it every pixel is empty.
+    range the previous pose drew into (cleared here, unless the caller emptied
+    the image and the range itself, as :func:`_drain_depth` does) and on return
+    the range this pose drew into; outside it every pixel is empty.
     """
     # An unsigned index: a signed one compiles to a wraparound test and a scatter,
     # and numba's slice fill is a scalar loop.
