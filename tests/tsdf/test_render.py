@@ -287,6 +287,21 @@ def test_out_buffer_is_reused(box, camera):
     np.testing.assert_array_equal(out, render_depth(model, Ts, camera, ROI))
 
 
+@pytest.mark.parametrize("offset", [0, 1, 3, 7])
+def test_out_buffers_at_any_alignment_get_the_same_images(box, camera, offset):
+    """The output pass streams 32-byte aligned vectors; the pixels before and after them too."""
+    model = SplatModel.from_volume(box)
+    Ts = _poses(2, seed=4)
+    roi = (250, 170, 37, 29)  # rows of an odd length: every image starts at another alignment
+    raw = np.full(2 * 29 * 37 + 8, 7.0, np.float32)
+    out = raw[offset : offset + 2 * 29 * 37].reshape(2, 29, 37)
+    render_depth(model, Ts, camera, roi, out=out)
+    expected = render_depth(model, Ts, camera, roi)
+    assert np.all((expected > 0).mean(axis=(1, 2)) > 0.2)  # the box fills part of each image
+    np.testing.assert_array_equal(out, expected)
+    assert np.all(raw[:offset] == 7.0) and np.all(raw[offset + out.size :] == 7.0)
+
+
 def test_inliers_match_counts_on_the_rendered_images(box, camera):
     model = SplatModel.from_volume(box)
     Ts = _poses(12, seed=10)
