@@ -523,7 +523,10 @@ def render_depth(
     roi : (x0, y0, w, h) int
         Window of the full image; see the module docstring for clipping.
     out : (P, h, w) float32 C-contiguous, optional
-        Buffer to render into (overwritten); reusing one saves the allocation.
+        Buffer to render into (overwritten). Reusing one from call to call saves
+        the allocation and the first touch of its pages, which for hundreds of
+        poses costs about half as much again as the render itself (625 x 160 x
+        160 floats are 64 MB).
 
     Returns
     -------
