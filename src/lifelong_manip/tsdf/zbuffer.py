@@ -2,10 +2,12 @@
 
 numba compiles the renderer's scalar loops well, but not a z-buffer write of
 several neighbouring pixels as one vector operation: its SLP vectoriser is off
-and a masked ``min`` loop compiles to a branch or a masked store per pixel. The
-two intrinsics here emit that operation directly in LLVM IR: load a row of
-four or eight float32 pixels, take the lane-wise minimum with the splat's
-depths, store the row back whole. They can only be called from ``@njit`` code.
+and a masked ``min`` loop compiles to a branch or a masked store per pixel.
+:func:`splat_min4x4` and :func:`row_min8` emit that operation directly in LLVM
+IR: load a row of four or eight float32 pixels, take the lane-wise minimum with
+the splat's depths, store the row back whole. :func:`drain_depth8` and
+:func:`store_fence` move a finished image to an output with non-temporal
+stores. All can only be called from ``@njit`` code.
 
 Depths of lanes past a splat's width, and of rows past its height, are
 replaced by :data:`FAR`, so that the write leaves those pixels as they were;
