@@ -43,7 +43,7 @@ pass moves the image to the output with non-temporal stores and clears the
 scratch. For the 14k-point model of a 20 cm box 0.7 m away, one pose projects
 about 7k points (about 2.5 ns each) and draws nearly as many splats (about
 3 ns each) for 11.5k covered pixels. On 2 cores 625 poses into a 160x160 RoI
-take about 15.5 ms into a reused output buffer and about 24 ms into a new
+take about 15 ms into a reused output buffer and about 24 ms into a new
 one, whose 64 MB of fresh pages the operating system must provide
 (``benchmarks/bench_tsdf.py``). :func:`render_inliers` scores the scratch
 image against an observed depth instead of writing it, which is what the
