@@ -128,7 +128,7 @@ _RUN_POINTS = 1024  # most points set up and drawn in one go (consecutive blocks
 # that face the camera): their splat list (32 kB) stays in the first-level cache
 
 _COHERENT = np.float32(0.5)  # blocks with normals within this of their mean (about 29 deg)
-# are culled by the mean normal alone (see _render_pose)
+# are also culled by their mean normal (see _facing_blocks)
 _NORMAL_BINS = 8  # per cube-map face and axis: 6 x 8 x 8 normal bins, cones of about 10 deg
 _MAX_PIXELS = 1 << 24  # a splat's flat pixel index is kept in float32, exact below 2^24
 
