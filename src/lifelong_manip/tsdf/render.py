@@ -670,15 +670,14 @@ def _prepare_splats(model, Ts_cam_obj, camera, roi):
 @njit(fastmath=_EXACT, error_model="numpy", cache=True)
 def _scratch(starts, h, w):
     """One thread's scratch: an empty ``h x w`` image (plus slack), the splat list of
-    the largest run of blocks, a flag per block and the drawn range ``[lo, hi)``
-    (empty).
+    the largest run of blocks and a flag per block.
     """
     n_block = _RUN_POINTS
     for k in range(starts.shape[0] - 1):
         n_block = max(n_block, starts[k + 1] - starts[k])
     buf = np.full(h * w + 3 * w + _PAD, _FAR, np.float32)
     splats = np.empty(_FIELDS * n_block, np.float32)
-    return buf, splats, np.empty(starts.shape[0] - 1, np.float32), np.zeros(2, np.int64)
+    return buf, splats, np.empty(starts.shape[0] - 1, np.float32)
 
 
 @njit(parallel=True, fastmath=_EXACT, error_model="numpy", cache=True)
@@ -690,17 +689,15 @@ def _splat_poses(soa, starts, cones, sphere, Ts, intr, window, out, n_chunks):
     """
     n_poses, h, w = out.shape
     for chunk in prange(n_chunks):
-        buf, splats, flags, dirty = _scratch(starts, h, w)
+        buf, splats, flags = _scratch(starts, h, w)
         for p in range(chunk * n_poses // n_chunks, (chunk + 1) * n_poses // n_chunks):
-            _render_pose(
-                soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats, flags, dirty
-            )
-            _drain_depth(buf, out[p].reshape(h * w), dirty)
+            _render_pose(soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats, flags)
+            _drain_depth(buf, out[p].reshape(h * w))
         store_fence()
 
 
 @njit(fastmath=_EXACT, error_model="numpy", cache=True)
-def _drain_depth(buf, flat, dirty):
+def _drain_depth(buf, flat):
     """``flat[q] = buf[q]`` where a pixel was drawn, else 0, and the scratch image
     ``buf`` cleared, for the whole image (numba).
 
@@ -709,7 +706,7 @@ def _drain_depth(buf, flat, dirty):
     hint: hundreds of poses' images are far larger than the caches, and ordinary
     stores of them evict the model and the scratch image, which made writing the
     output cost a quarter of the render. A buffer that is not 4-byte aligned is
-    written plainly. ``dirty`` is set to the empty range.
+    written plainly.
     """
     n = flat.size
     zero = np.float32(0.0)
@@ -727,7 +724,6 @@ def _drain_depth(buf, flat, dirty):
         d = buf[q]
         flat[q] = d if d < _EMPTY else zero
         buf[q] = _FAR
-    dirty[0], dirty[1] = buf.size, 0
 
 
 @njit(parallel=True, fastmath=_EXACT, error_model="numpy", cache=True)
@@ -739,20 +735,19 @@ def _splat_inliers(
     h, w = observed.shape
     obs = observed.reshape(h * w)
     for chunk in prange(n_chunks):
-        buf, splats, flags, dirty = _scratch(starts, h, w)
+        buf, splats, flags = _scratch(starts, h, w)
         for p in range(chunk * n_poses // n_chunks, (chunk + 1) * n_poses // n_chunks):
-            _render_pose(
-                soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats, flags, dirty
-            )
-            # Branch-free with unsigned indices, so that the loop vectorises.
+            _render_pose(soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats, flags)
+            # Score and empty the whole image in one branch-free pass with unsigned
+            # indices, so that the loop vectorises.
             n_in, n_drawn = 0, 0
-            lo = numba.uint64(dirty[0])
-            for k in range(max(min(dirty[1], h * w) - dirty[0], 0)):
-                q = lo + numba.uint64(k)
+            for k in range(h * w):
+                q = numba.uint64(k)
                 d, o = buf[q], obs[q]
                 hit = d < _EMPTY
                 n_drawn += hit
                 n_in += hit & (o > 0) & (abs(d - o) < threshold)
+                buf[q] = _FAR
             inliers[p] = n_in
             drawn[p] = n_drawn
 
@@ -770,21 +765,16 @@ def _pose_terms(T):
 
 
 @njit(fastmath=_EXACT, error_model="numpy", cache=True)
-def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, splats, flags, dirty):
+def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, splats, flags):
     """Z-buffer one pose ``T (4, 4) float32`` into the scratch image ``buf`` (numba).
 
-    ``buf`` holds ``h * w`` pixels (plus slack) of the RoI, row-major; empty
-    pixels are above :data:`_EMPTY` afterwards. ``dirty = [lo, hi)`` is the flat
-    range the previous pose drew into (cleared here, unless the caller emptied
-    the image and the range itself, as :func:`_drain_depth` does) and on return
-    the range this pose drew into; outside it every pixel is empty.
+    ``buf`` holds ``h * w`` pixels (plus slack) of the RoI, row-major, and must be
+    empty (:data:`_FAR`) on entry; pixels still above :data:`_EMPTY` afterwards
+    are empty. The caller empties it again after use, in the pass that reads it
+    (:func:`_drain_depth`, the scoring in :func:`_splat_inliers`): tracking the
+    range each pose drew into, to clear only that, cost more in the setup loop
+    than it saved.
     """
-    # An unsigned index: a signed one compiles to a wraparound test and a scatter,
-    # and numba's slice fill is a scalar loop.
-    lo = numba.uint64(dirty[0])
-    for q in range(max(dirty[1] - dirty[0], 0)):
-        buf[lo + numba.uint64(q)] = _FAR
-    dirty[0], dirty[1] = buf.size, 0
     if not _sphere_visible(sphere, T, intr, window):
         return
     terms = _pose_terms(T)
@@ -801,9 +791,8 @@ def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, splats, fl
             e = starts[k + 1]  # extend the run
             continue
         if e > s:
-            lo, hi, big = _setup_splats(soa, s, e, T, intr, window, w, splats)
+            big = _setup_splats(soa, s, e, T, intr, window, w, splats)
             _rasterise(e - s, big, w, splats, buf)
-            dirty[0], dirty[1] = min(dirty[0], lo), max(dirty[1], hi)
         s, e = (starts[k], starts[k + 1]) if kept else (0, 0)
 
 
@@ -869,13 +858,14 @@ def _setup_splats(soa, s, e, T, intr, window, w, splats):
     One output array, field-major, is what lets the compiler prove the loop safe
     to vectorise without interleaving the fields across vector lanes.
 
+    Projections are not clamped: they stay finite (``z >= 1 mm``), and only a
+    drawn splat's corner, inside the window, is ever converted to an integer.
+
     Returns
     -------
-    lo, hi : int
-        Flat range ``[lo, hi)`` of the scratch image the splats cover.
     big : int
-        1 if any splat is larger than 4 pixels either way, else 0.
-        (Integer reductions: float ones keep the loop from vectorising.)
+        1 if any splat is larger than 4 pixels either way, else 0 (an integer
+        reduction: a float one keeps the loop from vectorising).
     """
     r00, r01, r02, t0, r10, r11, r12, t1, r20, r21, r22, t2, ex, ey, ez = _pose_terms(T)
     fx, fy, cx, cy = intr[0], intr[1], intr[2], intr[3]
@@ -885,7 +875,6 @@ def _setup_splats(soa, s, e, T, intr, window, w, splats):
     inv_fx, inv_fy = np.float32(1.0) / fx, np.float32(1.0) / fy
     cap_u, cap_v = _MAX_SLOPE * inv_fx, _MAX_SLOPE * inv_fy
     one, half, zero = np.float32(1.0), np.float32(0.5), np.float32(0.0)
-    far_px = np.float32(1e6)  # projections are clamped here, so that they convert to int32
     max_side = np.float32(MAX_SPLAT_PIXELS)
     # The rows of ``soa`` read through one flat view with unsigned offsets: numba
     # compiles a signed index with a wraparound test (and a 2-D index with the
@@ -901,7 +890,6 @@ def _setup_splats(soa, s, e, T, intr, window, w, splats):
     f2, f3 = f1 + f1, f1 + f1 + f1
     f4, f5 = f3 + f1, f3 + f1 + f1
     f6, f7 = f5 + f1, f5 + f1 + f1
-    lo, hi = np.int32(_MAX_PIXELS), np.int32(0)
     largest = np.int32(0)  # the largest splat side, pixels
     for j in range(e - s):
         i = first + numba.uint64(j)
@@ -918,8 +906,6 @@ def _setup_splats(soa, s, e, T, intr, window, w, splats):
         iz = facing * inv
         u = fx * (r00 * px + r01 * py + r02 * pz + t0) * iz + cx
         v = fy * (r10 * px + r11 * py + r12 * pz + t1) * iz + cy
-        u = min(max(u, -far_px), far_px)
-        v = min(max(v, -far_px), far_px)
         side = np.float32(2.0) * rows[o7 + i] * iz
         # Bounding box of the splat's disc seen along z: its half-width along image
         # x is radius * sqrt(1 - n_x^2) for the camera-frame normal n, and along y
@@ -953,10 +939,8 @@ def _setup_splats(soa, s, e, T, intr, window, w, splats):
         splats[f5 + q] = g_r
         splats[f6 + q] = n_c
         splats[f7 + q] = n_r
-        lo = min(lo, np.int32(b) if drawn else np.int32(_MAX_PIXELS))
-        hi = max(hi, np.int32(b + (n_r - one) * wf + n_c))  # at most -w for an undrawn splat
         largest = max(largest, np.int32(max(n_c, n_r)))
-    return int(lo), int(hi), int(largest > 4)
+    return int(largest > 4)
 
 
 @njit(fastmath=_EXACT, error_model="numpy", cache=True)
