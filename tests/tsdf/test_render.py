@@ -192,9 +192,13 @@ def test_object_behind_camera_renders_nothing(box, camera):
     Ts[:, 2, 3] = -DISTANCE
     assert not render_depth(model, Ts, camera, ROI).any()
     assert not raycast_depth(box, Ts, camera, ROI).any()
-    # Straddling the camera plane: nothing in front of the camera is lost or invented.
+    # Straddling the camera plane, points project far outside the image (they are
+    # not clamped): what is drawn lies in front of the camera and within the box.
     Ts[:, 2, 3] = 0.05
-    assert np.all(render_depth(model, Ts, camera, ROI) >= 0)
+    depth = render_depth(model, Ts, camera, ROI)
+    drawn = depth[depth > 0]
+    assert drawn.size > 1000
+    assert drawn.min() >= 1e-3 and drawn.max() <= 0.05 + np.linalg.norm(BOX_HALF) + 0.01
 
 
 def test_unseen_voxels_do_not_render_in_the_raycast(camera):
