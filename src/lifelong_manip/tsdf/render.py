@@ -41,11 +41,12 @@ that stays in the core's cache, each splat of up to 4 x 4 pixels as four rows
 of four vector lanes with no branch on its size (:mod:`.zbuffer`). One last
 pass moves the image to the output with non-temporal stores and clears the
 scratch. For the 14k-point model of a 20 cm box 0.7 m away, one pose projects
-about 7k points (about 2.5 ns each) and draws nearly as many splats (about
-3 ns each) for 11.5k covered pixels. On 2 cores 625 poses into a 160x160 RoI
-take about 15 ms into a reused output buffer and about 24 ms into a new
-one, whose 64 MB of fresh pages the operating system must provide
-(``benchmarks/bench_tsdf.py``). :func:`render_inliers` scores the scratch
+about 7k points (about 2.3 ns each) and draws nearly as many splats (about
+3 ns each) for 11.5k covered pixels, and moving its 100 kB image to the
+output takes about 5 us more, bound by memory bandwidth. On 2 cores 625 poses
+into a 160x160 RoI take about 14 ms into a reused output buffer and 23 to
+27 ms into a new one, whose 64 MB of fresh pages the operating system must
+provide (``benchmarks/bench_tsdf.py``). :func:`render_inliers` scores the scratch
 image against an observed depth instead of writing it, which is what the
 particle filter's weights need.
 """
