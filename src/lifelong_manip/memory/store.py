@@ -64,6 +64,16 @@ class ObjectMemory:
         The memory folder.
     create : bool
         Create the memory if ``root`` does not exist or is an empty folder.
+    descriptor : str, optional
+        Name of the feature extractor whose features the caller reads and
+        writes (``extractor.name``). A memory records the descriptor of its
+        first user that names one; a memory written with another descriptor,
+        or holding objects but no descriptor record, is refused
+        (:class:`ObjectMemoryError`) rather than misread. None skips the check
+        (tools that only look at models and files).
+    feature_dim : int, optional
+        The descriptor's feature dimension D; a memory whose stored features
+        have another D is refused.
 
     Raises
     ------
@@ -72,7 +82,8 @@ class ObjectMemory:
     ObjectMemoryError
         A ``ValueError``: if ``root`` is a file, a non-empty folder without an
         index, an empty folder while ``create`` is False, or holds an index of
-        a newer schema version.
+        a newer schema version, or was written with another ``descriptor``
+        or ``feature_dim`` (nothing is written then).
 
     Notes
     -----
@@ -81,7 +92,13 @@ class ObjectMemory:
     must not be shared between threads; open one per thread.
     """
 
-    def __init__(self, root: Path | str, create: bool = True) -> None:
+    def __init__(
+        self,
+        root: Path | str,
+        create: bool = True,
+        descriptor: str | None = None,
+        feature_dim: int | None = None,
+    ) -> None:
         self.root = Path(root)
         self.objects_dir = self.root / "objects"
         index_path = self.root / INDEX_NAME
@@ -100,8 +117,52 @@ class ObjectMemory:
             elif not create:
                 raise ObjectMemoryError(f"{self.root} is an empty folder, not an object memory")
         self._conn = index.connect(index_path, create)
+        try:
+            self._check_descriptor(descriptor, feature_dim)
+        except BaseException:
+            self._conn.close()
+            raise
         self.objects_dir.mkdir(exist_ok=True)
         (self.root / _LOCK_NAME).touch(exist_ok=True)
+
+    def _check_descriptor(self, descriptor: str | None, feature_dim: int | None) -> None:
+        """Refuse a memory of another descriptor or dimension; record the descriptor if new."""
+        if descriptor is None and feature_dim is None:
+            return
+        if descriptor is not None and (not isinstance(descriptor, str) or not descriptor):
+            raise ObjectMemoryError(f"descriptor must be a non-empty str, got {descriptor!r}")
+        with index.transaction(self._conn):
+            row = self._conn.execute("SELECT value FROM meta WHERE key = 'descriptor'").fetchone()
+            stored = None if row is None else row["value"]
+            dim = self._memory_dim()
+            if feature_dim is not None and dim is not None and int(feature_dim) != dim:
+                raise ObjectMemoryError(
+                    f"memory {self.root} holds features of dimension {dim} "
+                    f"(descriptor {stored!r}), expected dimension {int(feature_dim)} "
+                    f"(descriptor {descriptor!r}): refused, it would be misread"
+                )
+            if descriptor is None:
+                return
+            if stored is None:
+                if dim is not None:
+                    raise ObjectMemoryError(
+                        f"memory {self.root} holds objects (features of dimension {dim}) but "
+                        f"no descriptor record, expected descriptor {descriptor!r}: refused, "
+                        "it cannot be checked and might be misread"
+                    )
+                self._conn.execute("INSERT INTO meta VALUES ('descriptor', ?)", (descriptor,))
+            elif stored != descriptor:
+                raise ObjectMemoryError(
+                    f"memory {self.root} was written with descriptor {stored!r}, expected "
+                    f"{descriptor!r}: refused, its features would be misread (use a memory "
+                    "of this descriptor, or another folder)"
+                )
+
+    @property
+    def descriptor(self) -> str | None:
+        """Name of the descriptor the memory's features come from (None if not recorded)."""
+        row = self._conn.execute("SELECT value FROM meta WHERE key = 'descriptor'").fetchone()
+        return None if row is None else str(row["value"])
 
     # ---------------------------------------------------------------- basics
     def close(self) -> None:
