@@ -45,7 +45,8 @@ from lifelong_manip.geometry.chamfer import chamfer_symmetric
 from lifelong_manip.geometry.frame import encode_depth
 from lifelong_manip.geometry.plane import Plane
 from lifelong_manip.geometry.se3 import look_at, se3_exp
-from lifelong_manip.sim.sensor import RGBDSensor, default_camera
+from lifelong_manip.robot import default_camera
+from lifelong_manip.sim.sensor import RGBDSensor
 from lifelong_manip.sim.tasks import Task
 from lifelong_manip.sim.world import SimWorld
 from lifelong_manip.tsdf import TSDFConfig, TSDFVolume

@@ -3,7 +3,7 @@ import pytest
 
 from lifelong_manip.geometry.frame import RGBDFrame
 from lifelong_manip.perception import find_table, segment_object
-from lifelong_manip.sim.robot_model import RobotModel
+from lifelong_manip.robot import RobotModel
 from lifelong_manip.sim.tasks import Task
 from lifelong_manip.sim.world import SimWorld
 
@@ -54,7 +54,7 @@ def test_the_arm_is_masked_out_by_its_own_model(world, robot_model):
     T[:3, :3] = np.diag([1.0, -1.0, -1.0])
     T[:3, 3] = [0.45, -0.08, 0.08]
     q = robot_model.inverse_kinematics("right", T)
-    world.robot.set_joint_positions("right", q)
+    world.robot.reset_joint_positions("right", q)
     frame = world.capture(np.random.default_rng(5))
     robot = robot_model.pixel_mask(frame.camera, world.robot_state(), frame.depth)
     assert robot.sum() > 2000
@@ -65,7 +65,7 @@ def test_the_arm_is_masked_out_by_its_own_model(world, robot_model):
     arm = perfect == world.robot.bodies["right"]
     assert _iou(mask, truth & frame.valid) > 0.85
     assert (mask & arm).sum() < 0.01 * mask.sum()
-    world.robot.set_joint_positions("right", world.robot.specs["right"].home)
+    world.robot.reset_joint_positions("right", world.robot.specs["right"].home)
 
 
 def test_no_object_is_a_clear_error(world):

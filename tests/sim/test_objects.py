@@ -20,7 +20,7 @@ from lifelong_manip.sim.objects import (
     load_user_object,
     set_object_pose,
 )
-from lifelong_manip.sim.objects.cache import cached_entry
+from lifelong_manip.cache import cached_entry
 from lifelong_manip.sim.objects.obj_io import write_mtl, write_obj
 from lifelong_manip.sim.objects.shapes import BOX_FACE_AXES, BOX_FACES, UVRect, box_surface
 from lifelong_manip.sim.objects.textures import box_atlas, box_texture

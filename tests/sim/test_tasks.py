@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from lifelong_manip.sim.layout import SceneLayout
+from lifelong_manip.robot import SceneLayout
 from lifelong_manip.sim.objects import builtin_object
 from lifelong_manip.sim.tasks import (
     PAPER_COUNTS,

@@ -115,20 +115,6 @@ def test_judge_containment_and_the_bin_is_constrained(world):
     )
 
 
-def test_suction_holds_an_object(world):
-    body = world.setup_task(_task("sugar_box", face=0, yaw=0.0))
-    before = world.judge.object_pose(body)
-    world.robot.attach_suction(body)
-    q = world.robot.joint_positions("left").copy()
-    q[0] -= 0.3
-    world.robot.set_joint_positions("left", q)
-    world.step(60)
-    after = world.judge.object_pose(body)
-    assert np.linalg.norm(after[:3, 3] - before[:3, 3]) > 0.05
-    world.robot.release_suction()
-    world.robot.set_joint_positions("left", world.robot.specs["left"].home)
-
-
 def test_judge_rejects_unknown_bodies(world):
     with pytest.raises(ValueError, match="is not a task object"):
         world.judge.object_pose(12345)

@@ -3,7 +3,7 @@
 One object per task, as in the paper: the object is the largest connected
 blob of pixels that stand above the table, inside the workspace, and are not
 the robot (whose pixels come from its own model and joint state, see
-:meth:`lifelong_manip.sim.robot_model.RobotModel.pixel_mask`, passed in here as
+:meth:`lifelong_manip.robot.RobotModel.pixel_mask`, passed in here as
 ``exclude``). No simulator segmentation is read.
 """
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..fileio import atomic_write_bytes
 from ..geometry.frame import RGBDFrame, encode_depth
-from .sensor import DEPTH_SCALE
+from ..robot.camera import DEPTH_SCALE
 from .tasks import paper_protocol, task_by_index
 from .world import SimWorld
 

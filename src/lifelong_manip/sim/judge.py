@@ -2,21 +2,41 @@
 
 Object poses, ground-truth meshes, containment in the target region, and
 contacts between bodies. Metrics and experiment scoring use it; perception,
-pose estimation, recognition, memory and planning must not.
+pose estimation, recognition, memory, planning and the pipeline must not.
+
+While a task runs (:meth:`GroundTruthJudge.start_task`), the world calls
+:meth:`GroundTruthJudge.observe` after every physics step and the judge records
+every unexpected contact:
+
+- a robot link with the table, the bin, the torso, the camera mast or the floor;
+- a robot link with the other arm;
+- a robot link other than its tool's with the task object;
+- the task object with anything but a tool, except its resting contact with
+  the table before it is lifted and with the bin's floor.
+
+:meth:`GroundTruthJudge.verdict` then checks that the object lies at rest
+entirely inside the target region and was not dropped. A task succeeds when
+there was no unexpected contact and the object is inside.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import pybullet as p
 import trimesh
 
+from ..robot.region import TargetRegion
 from .objects import ObjectAsset, get_object_pose
-from .region import TargetRegion
 
-__all__ = ["Contact", "GroundTruthJudge"]
+__all__ = ["Contact", "ContactEvent", "GroundTruthJudge", "TaskVerdict"]
+
+#: A reported contact point counts as a contact when it penetrates (distance < 0)
+#: or pushes with more than this normal force (N).
+CONTACT_FORCE = 1e-3
+#: A release with the object's lowest point this far above any support is a drop (m).
+DROP_HEIGHT = 0.03
 
 
 @dataclass(frozen=True)
@@ -43,6 +63,67 @@ def _contacts(points) -> list[Contact]:
     ]
 
 
+@dataclass(frozen=True)
+class ContactEvent:
+    """An unexpected contact, recorded once per pair of parts at its first instant.
+
+    Attributes
+    ----------
+    time : float
+        Simulated time of the first contact (s).
+    a, b : str
+        The two parts, e.g. ``"left arm panda_link6"``, ``"object"``, ``"bin wall"``.
+    depth : float
+        Deepest penetration seen for this pair (m, positive).
+    """
+
+    time: float
+    a: str
+    b: str
+    depth: float
+
+    def describe(self) -> str:
+        """One line for people: who touched what, when."""
+        return f"{self.a} touched {self.b} at t = {self.time:.2f} s ({1000 * self.depth:.1f} mm)"
+
+
+@dataclass
+class TaskVerdict:
+    """The judge's word on one task.
+
+    Attributes
+    ----------
+    success : bool
+        No unexpected contact, and the object at rest inside the region, released,
+        not dropped.
+    inside : bool
+        Every vertex of the true mesh inside the target region (1 mm tolerance).
+    at_rest : bool
+    dropped : bool
+        The object left a tool during a motion, or was released from too high.
+    held : bool
+        A tool still holds the object.
+    contacts : list of ContactEvent
+        The unexpected contacts, first first.
+    reason : str
+        Why the task failed (``""`` on success).
+    """
+
+    success: bool
+    inside: bool
+    at_rest: bool
+    dropped: bool
+    held: bool
+    contacts: list[ContactEvent] = field(default_factory=list)
+    reason: str = ""
+
+    def to_dict(self) -> dict:
+        """JSON-friendly form."""
+        d = asdict(self)
+        d["contacts"] = [asdict(c) for c in self.contacts]
+        return d
+
+
 class GroundTruthJudge:
     """Reads the truth of a simulated world.
 
@@ -52,12 +133,35 @@ class GroundTruthJudge:
         PyBullet client id.
     objects : dict[int, ObjectAsset]
         Task objects by body id (the world keeps this up to date).
+    static_bodies : dict[str, int], optional
+        The cell's static bodies by name (``"table"``, ``"bin"``, ...).
+    robot : DualArmRobot, optional
+        The arms' bodies.
+    region : TargetRegion, optional
+        The target region.
     """
 
-    def __init__(self, client: int, objects: dict[int, ObjectAsset]) -> None:
+    def __init__(
+        self,
+        client: int,
+        objects: dict[int, ObjectAsset],
+        static_bodies: dict[str, int] | None = None,
+        robot=None,
+        region: TargetRegion | None = None,
+    ) -> None:
         self.client = client
         self._objects = objects
+        self._static = {b: name for name, b in (static_bodies or {}).items()}
+        self._robot = robot
+        self.region = region
+        self._arm_of = {} if robot is None else {b: a for a, b in robot.bodies.items()}
+        self._task: int | None = None
+        self._events: dict[tuple[str, str], ContactEvent] = {}
+        self._holders: set[str] = set()
+        self._lifted = False
+        self._dropped: list[str] = []
 
+    # ------------------------------------------------------------- truth
     def _asset(self, body: int) -> ObjectAsset:
         if body not in self._objects:
             raise ValueError(f"body {body} is not a task object; known: {sorted(self._objects)}")
@@ -78,8 +182,13 @@ class GroundTruthJudge:
         mesh.apply_transform(self.object_pose(body))
         return mesh
 
-    def inside_region(self, body: int, region: TargetRegion, tol: float = 0.0) -> bool:
+    def inside_region(
+        self, body: int, region: TargetRegion | None = None, tol: float = 0.0
+    ) -> bool:
         """Whether the whole object (every vertex of its true mesh) is inside the region."""
+        region = region or self.region
+        if region is None:
+            raise ValueError("no target region given")
         return bool(np.all(region.contains(self.object_mesh(body).vertices, tol)))
 
     def contacts(self, body_a: int, body_b: int | None = None) -> list[Contact]:
@@ -101,3 +210,143 @@ class GroundTruthJudge:
     def colliding_bodies(self, body: int, candidates: list[int], margin: float = 0.0) -> list[int]:
         """Which of ``candidates`` ``body`` is in collision with."""
         return [b for b in candidates if b != body and self.in_collision(body, b, margin)]
+
+    # ------------------------------------------------------ task watching
+    def start_task(self, body: int) -> None:
+        """Start watching a task with task object ``body``: the records are cleared."""
+        self._asset(body)
+        self._task = body
+        self._events = {}
+        self._holders = set()
+        self._lifted = False
+        self._dropped = []
+
+    def stop_task(self) -> None:
+        """Stop watching (the records stay readable through :meth:`verdict`)."""
+        self._task = None
+
+    def set_held(self, arm: str, held: bool) -> None:
+        """The back end says that ``arm``'s tool now holds (or no longer holds) the object."""
+        if held:
+            self._holders.add(arm)
+        else:
+            self._holders.discard(arm)
+
+    def note_lost(self, arm: str, why: str) -> None:
+        """The back end says the object left ``arm``'s tool during a motion (a drop)."""
+        self._holders.discard(arm)
+        self._dropped.append(f"the object left the {arm} arm's tool: {why}")
+
+    def note_release(self, arm: str) -> None:
+        """The back end released the object from ``arm``: a drop if it hangs in the air."""
+        self._holders.discard(arm)
+        body = self._task
+        if body is None or self._holders:
+            return
+        supports = [b for b, n in self._static.items() if n in ("table", "bin")]
+        gap = min(
+            (
+                c[8]
+                for s in supports
+                for c in p.getClosestPoints(body, s, distance=1.0, physicsClientId=self.client)
+            ),
+            default=np.inf,
+        )
+        if gap > DROP_HEIGHT:
+            self._dropped.append(f"released {100 * gap:.1f} cm above its support")
+
+    def _name(self, body: int, link: int, position) -> str:
+        if body == self._task:
+            return "object"
+        if body in self._arm_of:
+            arm = self._arm_of[body]
+            return f"{arm} arm {self._robot.link_name(arm, link)}"
+        if body in self._static:
+            name = self._static[body]
+            if name == "bin" and self.region is not None:
+                floor = position[2] <= self.region.floor_z + 0.003
+                return "bin floor" if floor else "bin wall"
+            return name
+        if body in self._objects:
+            return f"object {self._objects[body].name}"
+        return f"body {body}"
+
+    def _expected(self, a: str, b: str) -> bool:
+        pair = {a, b}
+        if "object" in pair:
+            other = b if a == "object" else a
+            if other == "bin floor":
+                return True
+            if other == "table":
+                return not self._lifted
+            if " arm " in other:
+                arm, link = other.split(" arm ")
+                return link in self._robot.specs[arm].tool.links
+            return False
+        return False
+
+    def observe(self, time: float) -> None:
+        """Record the unexpected contacts after a physics step (the world calls this)."""
+        body = self._task
+        if body is None or self._robot is None:
+            return
+        seen = []
+        for arm_body in self._arm_of:
+            seen += p.getContactPoints(bodyA=arm_body, physicsClientId=self.client)
+        object_points = p.getContactPoints(bodyA=body, physicsClientId=self.client)
+        seen += object_points
+        if self._holders and not self._lifted:
+            table = next((b for b, n in self._static.items() if n == "table"), None)
+            if not any(c[2] == table for c in object_points):
+                self._lifted = True
+        for c in seen:
+            if c[8] >= 0.0 and c[9] <= CONTACT_FORCE:
+                continue
+            if c[1] == c[2]:
+                continue  # self-contact within one arm
+            a = self._name(c[1], c[3], c[5])
+            b = self._name(c[2], c[4], c[6])
+            if a.split(" arm ")[0] == b.split(" arm ")[0] and " arm " in a and " arm " in b:
+                continue
+            if self._expected(a, b):
+                continue
+            key = tuple(sorted((a, b)))
+            old = self._events.get(key)
+            depth = max(-float(c[8]), 0.0)
+            if old is None:
+                self._events[key] = ContactEvent(time, key[0], key[1], depth)
+            elif depth > old.depth:
+                self._events[key] = ContactEvent(old.time, key[0], key[1], depth)
+
+    @property
+    def unexpected_contacts(self) -> list[ContactEvent]:
+        """The unexpected contacts recorded so far in this task, in time order."""
+        return sorted(self._events.values(), key=lambda e: e.time)
+
+    def verdict(self, body: int | None = None) -> TaskVerdict:
+        """Success or failure of the watched task, with the reason."""
+        body = self._task if body is None else body
+        if body is None:
+            raise ValueError("no task is being watched: call start_task(body) first")
+        inside = self.inside_region(body, tol=0.001)
+        lin, ang = p.getBaseVelocity(body, physicsClientId=self.client)
+        at_rest = bool(np.linalg.norm(lin) < 0.02 and np.linalg.norm(ang) < 0.2)
+        contacts = self.unexpected_contacts
+        held = bool(self._holders)
+        reasons = [e.describe() for e in contacts[:3]]
+        reasons += self._dropped
+        if held:
+            reasons.append("the object is still held")
+        if not inside:
+            reasons.append("the object is not inside the target region")
+        elif not at_rest:
+            reasons.append("the object is not at rest")
+        return TaskVerdict(
+            success=not reasons,
+            inside=inside,
+            at_rest=at_rest,
+            dropped=bool(self._dropped),
+            held=held,
+            contacts=contacts,
+            reason="; ".join(reasons),
+        )

@@ -116,9 +116,8 @@ class DepthNoiseModel:
 
     def quantize(self, depth: np.ndarray) -> np.ndarray:
         """Round depth to the sensor's step; keeps 0 as invalid."""
-        return (np.round(np.asarray(depth, np.float64) / self.depth_step) * self.depth_step).astype(
-            np.float32
-        )
+        step = np.float32(self.depth_step)
+        return (np.round(np.asarray(depth, np.float32) / step) * step).astype(np.float32)
 
     def apply_depth(
         self, depth: np.ndarray, camera: CameraModel, rng: np.random.Generator
@@ -179,6 +178,9 @@ class DepthNoiseModel:
             raise ValueError(f"rgb must have shape (H, W, 3), got {rgb.shape}")
         if not self.enabled:
             return rgb.astype(np.uint8, copy=True)
-        blurred = cv2.GaussianBlur(rgb, (3, 3), 0.6).astype(np.float32)
-        noisy = blurred + rng.normal(0.0, self.rgb_sigma, size=rgb.shape).astype(np.float32)
-        return np.clip(np.round(noisy), 0, 255).astype(np.uint8)
+        noisy = cv2.GaussianBlur(rgb, (3, 3), 0.6).astype(np.float32)
+        noise = rng.standard_normal(rgb.shape, dtype=np.float32)
+        noise *= np.float32(self.rgb_sigma)
+        noisy += noise
+        np.maximum(noisy, 0.0, out=noisy)
+        return cv2.convertScaleAbs(noisy)  # rounds and saturates at 255 into uint8

@@ -1,161 +1,30 @@
-"""The dual-arm robot: two 7-DoF Franka Pandas on a torso, a suction arm and a gripper arm.
+"""The dual-arm robot's bodies in the simulated world: two 7-DoF Pandas on a torso.
 
-The left arm carries a suction cup, the right arm the Panda parallel gripper
-(as the paper's Motoman carries a suction gripper and a Robotiq two-finger
-gripper). Tool frames follow one convention: the tool's +z axis is the
-approach axis, pointing out of the tool towards the object, and the frame's
-origin is the contact point (the cup's lip, the point between the fingertips).
+What the arms are (URDFs, bases, tools, home poses) is the robot's own
+configuration, :mod:`lifelong_manip.robot.arms`; this module loads them into a
+pybullet world and drives their joint motors.
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
 
 import numpy as np
 import pybullet as p
 
-from .layout import SceneLayout
-from .urdf import SUCTION_CUP_LENGTH, SUCTION_CUP_RADIUS, gripper_arm_urdf, suction_arm_urdf
+from ..geometry.se3 import transform_from_quaternion
+from ..robot.arms import (
+    ARM_JOINTS,
+    FINGER_JOINTS,
+    ArmSpec,
+    ParallelGripper,
+    RobotState,
+    default_arm_specs,
+)
 
-__all__ = [
-    "ARM_JOINTS",
-    "ArmSpec",
-    "DualArmRobot",
-    "ParallelGripper",
-    "RobotState",
-    "SuctionTool",
-    "default_arm_specs",
-]
+__all__ = ["DualArmRobot", "joint_index_map", "link_index_map", "load_arm"]
 
 logger = logging.getLogger(__name__)
-
-#: Names of the seven revolute joints of a Panda, base to flange.
-ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
-_FINGER_JOINTS = ("panda_finger_joint1", "panda_finger_joint2")
-
-
-@dataclass(frozen=True)
-class SuctionTool:
-    """A suction cup at the flange of the left arm.
-
-    Attributes
-    ----------
-    link : str
-        URDF link whose frame is the contact point; +z is the approach axis.
-    length, radius : float
-        Flange-to-lip distance and the cup's lip radius (m).
-    tilt_limit : float
-        Largest angle (rad) between the approach axis and straight down (world -z)
-        the tool can hold: like the paper's suction gripper, it only picks from
-        above, so only faces whose normal is near vertical can be sucked.
-    """
-
-    link: str = "suction_tip"
-    length: float = SUCTION_CUP_LENGTH
-    radius: float = SUCTION_CUP_RADIUS
-    tilt_limit: float = float(np.deg2rad(30.0))
-
-    def approach_tilt(self, T_world_tool: np.ndarray) -> float:
-        """Angle (rad) between the tool's approach axis and world -z."""
-        z = np.asarray(T_world_tool, dtype=np.float64)[:3, 2]
-        return float(np.arccos(np.clip(-z[2] / np.linalg.norm(z), -1.0, 1.0)))
-
-    def orientation_feasible(self, T_world_tool: np.ndarray) -> bool:
-        """Whether the tool can hold the orientation of ``T_world_tool (4, 4)``."""
-        return self.approach_tilt(T_world_tool) <= self.tilt_limit + 1e-9
-
-
-@dataclass(frozen=True)
-class ParallelGripper:
-    """The Panda parallel gripper of the right arm.
-
-    Attributes
-    ----------
-    link : str
-        Link whose frame lies between the fingertips; +z is the approach axis,
-        the fingers close along its y axis.
-    max_opening : float
-        Largest distance between the fingers (m).
-    finger_depth : float
-        Length of the finger pads along the approach axis (m).
-    """
-
-    link: str = "panda_grasptarget"
-    max_opening: float = 0.08
-    finger_depth: float = 0.02
-
-
-@dataclass(frozen=True)
-class ArmSpec:
-    """One arm: which URDF, where its base stands, its tool and its home pose."""
-
-    name: str
-    urdf: str
-    base_position: tuple[float, float, float]
-    base_yaw: float
-    tool: SuctionTool | ParallelGripper
-    home: tuple[float, ...]
-
-    @property
-    def T_world_base(self) -> np.ndarray:
-        """Pose of the arm's base (``panda_link0``) in the world (4, 4)."""
-        c, s = np.cos(self.base_yaw), np.sin(self.base_yaw)
-        T = np.eye(4)
-        T[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
-        T[:3, 3] = self.base_position
-        return T
-
-
-def default_arm_specs(layout: SceneLayout | None = None) -> dict[str, ArmSpec]:
-    """The two arms of the default robot, keyed ``"left"`` (suction) and ``"right"`` (gripper).
-
-    The home poses hold each arm up and out to its own side, clear of the
-    camera's view of the pick area.
-    """
-    layout = layout or SceneLayout()
-    home_left = (1.35, -0.55, 0.0, -2.35, 0.0, 1.85, 0.785)
-    home_right = (-1.35, -0.55, 0.0, -2.35, 0.0, 1.85, 0.785)
-    return {
-        "left": ArmSpec(
-            "left", str(suction_arm_urdf()), layout.arm_base_left, 0.0, SuctionTool(), home_left
-        ),
-        "right": ArmSpec(
-            "right",
-            str(gripper_arm_urdf()),
-            layout.arm_base_right,
-            0.0,
-            ParallelGripper(),
-            home_right,
-        ),
-    }
-
-
-@dataclass
-class RobotState:
-    """What the robot knows about itself: its joint positions.
-
-    Attributes
-    ----------
-    joints : dict[str, (7,) float64]
-        Arm joint positions (rad) keyed by arm name.
-    gripper_opening : float
-        Distance between the parallel gripper's fingers (m).
-    time : float
-        Simulation time (s) at which the state was read.
-    """
-
-    joints: dict[str, np.ndarray] = field(default_factory=dict)
-    gripper_opening: float = 0.08
-    time: float = 0.0
-
-    def to_dict(self) -> dict:
-        """JSON-friendly form."""
-        return {
-            "joints": {k: np.asarray(v).tolist() for k, v in self.joints.items()},
-            "gripper_opening": self.gripper_opening,
-            "time": self.time,
-        }
 
 
 def joint_index_map(body: int, client: int) -> dict[str, int]:
@@ -190,99 +59,142 @@ def load_arm(spec: ArmSpec, client: int) -> int:
 
 
 class DualArmRobot:
-    """The two arms as bodies in a simulated world.
+    """The two arms as bodies in a simulated world, driven by their joint motors.
 
     Parameters
     ----------
     client : int
         PyBullet client id of the world.
     specs : dict[str, ArmSpec], optional
-        Arms to load (default: :func:`default_arm_specs`).
+        Arms to load (default: :func:`~lifelong_manip.robot.arms.default_arm_specs`).
 
     Notes
     -----
-    Joint motion here is kinematic (``resetJointState``) plus position control
-    for the fingers; trajectories and grasping are the executor's business.
+    :meth:`reset_joint_positions` places an arm instantly (world set-up only);
+    during a task the arms move only through :meth:`command`, position control
+    integrated by the physics steps.
     """
 
     def __init__(self, client: int, specs: dict[str, ArmSpec] | None = None) -> None:
         self.client = client
         self.specs = specs or default_arm_specs()
         self.bodies: dict[str, int] = {}
-        self._joints: dict[str, list[int]] = {}
-        self._links: dict[str, dict[str, int]] = {}
+        self.joints: dict[str, list[int]] = {}
+        self.links: dict[str, dict[str, int]] = {}
+        self.efforts: dict[str, list[float]] = {}
         self._fingers: list[int] = []
-        self._suction: int | None = None
+        self._finger_target = ParallelGripper().max_opening
         for name, spec in self.specs.items():
             body = load_arm(spec, client)
             jmap = joint_index_map(body, client)
             self.bodies[name] = body
-            self._joints[name] = [jmap[j] for j in ARM_JOINTS]
-            self._links[name] = link_index_map(body, client)
+            self.joints[name] = [jmap[j] for j in ARM_JOINTS]
+            self.links[name] = link_index_map(body, client)
+            self.efforts[name] = [
+                max(float(p.getJointInfo(body, j, physicsClientId=client)[10]), 12.0) * 2.0
+                for j in self.joints[name]
+            ]
             if isinstance(spec.tool, ParallelGripper):
-                self._fingers = [jmap[j] for j in _FINGER_JOINTS]
-            self.set_joint_positions(name, spec.home)
-        self.set_gripper_opening(ParallelGripper().max_opening)
+                self._fingers = [jmap[j] for j in FINGER_JOINTS]
+                for j in self._fingers:
+                    p.changeDynamics(
+                        body, j, lateralFriction=1.5, spinningFriction=0.01, physicsClientId=client
+                    )
+            self.reset_joint_positions(name, spec.home)
+        self.reset_gripper_opening(ParallelGripper().max_opening)
 
     @property
     def arm_names(self) -> tuple[str, ...]:
         """Names of the arms, e.g. ``("left", "right")``."""
         return tuple(self.specs)
 
-    def _check_arm(self, arm: str) -> None:
+    def check_arm(self, arm: str) -> None:
+        """Raise a ValueError naming the known arms if ``arm`` is not one of them."""
         if arm not in self.specs:
             raise ValueError(f"unknown arm {arm!r}; expected one of {sorted(self.specs)}")
 
-    def set_joint_positions(self, arm: str, q: np.ndarray) -> None:
-        """Teleport an arm to joint positions ``q (7,)`` (rad)."""
-        self._check_arm(arm)
+    def tool_arm(self, kind: type) -> str:
+        """The arm carrying a tool of type ``kind`` (SuctionTool or ParallelGripper)."""
+        for name, spec in self.specs.items():
+            if isinstance(spec.tool, kind):
+                return name
+        raise ValueError(f"this robot has no {kind.__name__}")
+
+    # -------------------------------------------------------------- joints
+    def reset_joint_positions(self, arm: str, q: np.ndarray) -> None:
+        """Place an arm at joint positions ``q (7,)`` (rad) at once, motors holding there.
+
+        For setting up a world only: motion during a task goes through :meth:`command`.
+        """
+        self.check_arm(arm)
         q = np.asarray(q, dtype=np.float64)
         if q.shape != (7,):
             raise ValueError(f"q must have shape (7,), got {q.shape}")
-        for j, value in zip(self._joints[arm], q, strict=True):
+        for j, value in zip(self.joints[arm], q, strict=True):
             p.resetJointState(self.bodies[arm], j, float(value), physicsClientId=self.client)
-            p.setJointMotorControl2(
-                self.bodies[arm],
-                j,
-                p.POSITION_CONTROL,
-                targetPosition=float(value),
-                force=500.0,
-                physicsClientId=self.client,
-            )
+        self.command(arm, q)
+
+    def command(self, arm: str, q: np.ndarray, qd: np.ndarray | None = None) -> None:
+        """Set the position-control targets ``q (7,)`` (and velocities ``qd (7,)``) of an arm."""
+        qd = np.zeros(7) if qd is None else qd
+        p.setJointMotorControlArray(
+            self.bodies[arm],
+            self.joints[arm],
+            p.POSITION_CONTROL,
+            targetPositions=[float(v) for v in q],
+            targetVelocities=[float(v) for v in qd],
+            forces=self.efforts[arm],
+            positionGains=[0.3] * 7,
+            velocityGains=[1.0] * 7,
+            physicsClientId=self.client,
+        )
 
     def joint_positions(self, arm: str) -> np.ndarray:
         """Current joint positions of an arm ``(7,)`` (rad)."""
-        self._check_arm(arm)
-        states = p.getJointStates(self.bodies[arm], self._joints[arm], physicsClientId=self.client)
+        self.check_arm(arm)
+        states = p.getJointStates(self.bodies[arm], self.joints[arm], physicsClientId=self.client)
         return np.array([s[0] for s in states])
 
-    def set_gripper_opening(self, opening: float) -> None:
-        """Set the distance between the parallel gripper's fingers (m), clipped to its range."""
+    def joint_velocities(self, arm: str) -> np.ndarray:
+        """Current joint velocities of an arm ``(7,)`` (rad/s)."""
+        self.check_arm(arm)
+        states = p.getJointStates(self.bodies[arm], self.joints[arm], physicsClientId=self.client)
+        return np.array([s[1] for s in states])
+
+    # -------------------------------------------------------------- gripper
+    def reset_gripper_opening(self, opening: float) -> None:
+        """Place the parallel gripper's fingers ``opening`` apart (m) at once (set-up only)."""
         if not self._fingers:
             return
         half = float(np.clip(opening, 0.0, ParallelGripper().max_opening)) / 2
-        body = self.bodies[self._gripper_arm()]
+        body = self.bodies[self.tool_arm(ParallelGripper)]
         for j in self._fingers:
             p.resetJointState(body, j, half, physicsClientId=self.client)
-            p.setJointMotorControl2(
-                body,
-                j,
-                p.POSITION_CONTROL,
-                targetPosition=half,
-                force=40.0,
-                physicsClientId=self.client,
-            )
+        self.command_gripper(opening)
+
+    def command_gripper(self, opening: float, force: float = 40.0) -> None:
+        """Drive the fingers towards ``opening`` (m), each with at most ``force`` (N)."""
+        if not self._fingers:
+            return
+        self._finger_target = float(np.clip(opening, 0.0, ParallelGripper().max_opening))
+        body = self.bodies[self.tool_arm(ParallelGripper)]
+        p.setJointMotorControlArray(
+            body,
+            self._fingers,
+            p.POSITION_CONTROL,
+            targetPositions=[self._finger_target / 2] * 2,
+            forces=[force] * 2,
+            positionGains=[0.2] * 2,
+            physicsClientId=self.client,
+        )
 
     def gripper_opening(self) -> float:
         """Current distance between the gripper's fingers (m)."""
         if not self._fingers:
             return 0.0
-        body = self.bodies[self._gripper_arm()]
+        body = self.bodies[self.tool_arm(ParallelGripper)]
         states = p.getJointStates(body, self._fingers, physicsClientId=self.client)
         return float(sum(s[0] for s in states))
-
-    def _gripper_arm(self) -> str:
-        return next(n for n, s in self.specs.items() if isinstance(s.tool, ParallelGripper))
 
     def state(self, time: float = 0.0) -> RobotState:
         """Joint states of both arms and the gripper, as the robot's encoders give them."""
@@ -292,33 +204,27 @@ class DualArmRobot:
             time=time,
         )
 
-    def attach_suction(self, body: int) -> int:
-        """Hold ``body`` on the suction cup with a fixed constraint at its current pose."""
-        self.release_suction()
-        arm = next(n for n, s in self.specs.items() if isinstance(s.tool, SuctionTool))
-        link = self._links[arm][self.specs[arm].tool.link]
-        tip = p.getLinkState(
-            self.bodies[arm], link, computeForwardKinematics=True, physicsClientId=self.client
-        )
-        obj_pos, obj_quat = p.getBasePositionAndOrientation(body, physicsClientId=self.client)
-        inv_pos, inv_quat = p.invertTransform(tip[4], tip[5])
-        rel_pos, rel_quat = p.multiplyTransforms(inv_pos, inv_quat, obj_pos, obj_quat)
-        self._suction = p.createConstraint(
+    # ---------------------------------------------------------------- links
+    def link_index(self, arm: str, link: str) -> int:
+        """Pybullet link index of a named link of an arm."""
+        self.check_arm(arm)
+        if link not in self.links[arm]:
+            raise ValueError(f"arm {arm!r} has no link {link!r}")
+        return self.links[arm][link]
+
+    def link_pose(self, arm: str, link: str) -> np.ndarray:
+        """Simulated pose ``T_world_link (4, 4)`` of a link (the simulator's, not the model's)."""
+        state = p.getLinkState(
             self.bodies[arm],
-            link,
-            body,
-            -1,
-            p.JOINT_FIXED,
-            [0, 0, 0],
-            parentFramePosition=rel_pos,
-            childFramePosition=[0, 0, 0],
-            parentFrameOrientation=rel_quat,
+            self.link_index(arm, link),
+            computeForwardKinematics=True,
             physicsClientId=self.client,
         )
-        return self._suction
+        return transform_from_quaternion(np.asarray(state[5]), np.asarray(state[4]))
 
-    def release_suction(self) -> None:
-        """Release whatever the suction cup holds."""
-        if self._suction is not None:
-            p.removeConstraint(self._suction, physicsClientId=self.client)
-            self._suction = None
+    def link_name(self, arm: str, index: int) -> str:
+        """Name of an arm's link from its pybullet index."""
+        for name, i in self.links[arm].items():
+            if i == index:
+                return name
+        return f"link{index}"

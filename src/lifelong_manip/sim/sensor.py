@@ -1,8 +1,8 @@
-"""The static RGB-D camera on the robot's torso.
+"""The simulated torso camera: renders through the camera model and adds the sensor's noise.
 
-A RealSense L515 at 480p: 640 x 480 with fx 459.906, fy 460.156, cx 347.191,
-cy 256.039 (pixels), depth quantised at 0.25 mm (16-bit at a depth scale of
-4000 per metre), with the noise of :class:`~lifelong_manip.sim.noise.DepthNoiseModel`.
+The camera model itself (L515 intrinsics, mounting) is the robot's configuration,
+:func:`lifelong_manip.robot.camera.default_camera`; the noise is
+:class:`~lifelong_manip.sim.noise.DepthNoiseModel`.
 """
 
 from __future__ import annotations
@@ -13,31 +13,11 @@ import numpy as np
 
 from ..geometry.camera import CameraModel
 from ..geometry.frame import RGBDFrame
-from ..geometry.se3 import look_at
-from .layout import SceneLayout
+from ..robot.camera import default_camera
 from .noise import DepthNoiseModel
 from .rendering import BulletClient, RenderOutput, render
 
-__all__ = ["DEPTH_SCALE", "L515_480P", "RGBDSensor", "default_camera"]
-
-#: Intrinsics of a RealSense L515 at 640 x 480.
-L515_480P = {
-    "width": 640,
-    "height": 480,
-    "fx": 459.906,
-    "fy": 460.156,
-    "cx": 347.191,
-    "cy": 256.039,
-}
-#: Units per metre of the 16-bit depth images written to disk (0.25 mm steps).
-DEPTH_SCALE = 4000.0
-
-
-def default_camera(layout: SceneLayout | None = None) -> CameraModel:
-    """The torso camera of a layout: L515 intrinsics, looking from the mast at the pick area."""
-    layout = layout or SceneLayout()
-    T_world_cam = look_at(np.array(layout.camera_eye), np.array(layout.camera_target))
-    return CameraModel.from_intrinsics(T_world_cam=T_world_cam, **L515_480P)
+__all__ = ["RGBDSensor"]
 
 
 @dataclass

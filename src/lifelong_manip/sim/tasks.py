@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .layout import SceneLayout
+from ..robot.layout import SceneLayout
 from .objects import BUILTIN_OBJECTS, ObjectAsset, builtin_object
 
 __all__ = ["PAPER_COUNTS", "Task", "generate_tasks", "paper_protocol", "task_by_index"]

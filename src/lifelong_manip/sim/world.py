@@ -5,10 +5,12 @@
 ...     frame = world.capture(np.random.default_rng(0))
 ...     state = world.robot_state()
 
-What the robot may use: :meth:`SimWorld.capture` (noisy RGB-D with the camera
-model), :meth:`SimWorld.robot_state` (joint encoders) and the robot's own model
-(:class:`~lifelong_manip.sim.robot_model.RobotModel`). Everything else, such as
-object poses and meshes, goes through :attr:`SimWorld.judge`.
+The cell's static bodies come from the robot's description of its cell
+(:class:`~lifelong_manip.robot.cell.StaticCell`). What the robot may use goes
+through :class:`~lifelong_manip.sim.backend.SimRobot`, the simulated back end
+of the robot interface: noisy RGB-D with the camera model, joint encoders,
+motion by physics, suction and gripper. Everything else, such as object poses
+and meshes, goes through :attr:`SimWorld.judge`.
 """
 
 from __future__ import annotations
@@ -21,14 +23,17 @@ import pybullet as p
 from ..geometry.camera import CameraModel
 from ..geometry.frame import RGBDFrame
 from ..geometry.se3 import look_at
+from ..robot.arms import RobotState, default_arm_specs
+from ..robot.camera import default_camera
+from ..robot.cell import StaticCell
+from ..robot.layout import SceneLayout
+from .cell import build_cell
 from .judge import GroundTruthJudge
-from .layout import SceneLayout
 from .noise import DepthNoiseModel
 from .objects import ObjectAsset, builtin_object, create_object_body, set_object_pose
-from .region import TargetRegion, create_bin
 from .rendering import BulletClient, connect, render
-from .robot import DualArmRobot, RobotState, default_arm_specs
-from .sensor import RGBDSensor, default_camera
+from .robot import DualArmRobot
+from .sensor import RGBDSensor
 from .tasks import Task
 
 __all__ = ["SimWorld"]
@@ -36,16 +41,6 @@ __all__ = ["SimWorld"]
 logger = logging.getLogger(__name__)
 
 _TIME_STEP = 1.0 / 240.0
-
-
-def _box(client: int, half, pos, rgba, mass: float = 0.0) -> int:
-    col = p.createCollisionShape(p.GEOM_BOX, halfExtents=list(half), physicsClientId=client)
-    vis = p.createVisualShape(
-        p.GEOM_BOX, halfExtents=list(half), rgbaColor=list(rgba), physicsClientId=client
-    )
-    body = p.createMultiBody(mass, col, vis, basePosition=list(pos), physicsClientId=client)
-    p.changeVisualShape(body, -1, specularColor=[0.05, 0.05, 0.05], physicsClientId=client)
-    return body
 
 
 class SimWorld:
@@ -79,54 +74,20 @@ class SimWorld:
         self.sensor = RGBDSensor(
             camera=default_camera(self.layout), noise=noise or DepthNoiseModel()
         )
-        self.region = TargetRegion.from_layout(self.layout)
-        self.static_bodies: dict[str, int] = {}
-        self._build_cell()
+        self.cell = StaticCell.from_layout(self.layout)
+        self.region = self.cell.region
+        self.static_bodies: dict[str, int] = build_cell(self.cell, cid)
         self.robot: DualArmRobot | None = (
             DualArmRobot(cid, default_arm_specs(self.layout)) if with_robot else None
         )
         self.objects: dict[int, ObjectAsset] = {}
-        self.judge = GroundTruthJudge(cid, self.objects)
+        self.judge = GroundTruthJudge(
+            cid, self.objects, self.static_bodies, self.robot, self.region
+        )
         # Bodies taken off the scene, kept (static, far away) for reuse: pybullet
         # reuses a removed body's id, and its EGL renderer then draws the new body
         # with the old one's texture (bullet3 pull request 4805).
         self._parked: dict[tuple, list[int]] = {}
-
-    # ------------------------------------------------------------------ build
-    def _build_cell(self) -> None:
-        cid, L = self.client.id, self.layout
-        tx, ty, tz = L.table_size
-        self.static_bodies["table"] = _box(
-            cid,
-            (tx / 2, ty / 2, tz / 2),
-            (L.table_x_min + tx / 2, 0.0, -tz / 2),
-            (0.78, 0.74, 0.68, 1.0),
-        )
-        sx, sy, sz = L.torso_size
-        floor_z = -0.75
-        self.static_bodies["torso"] = _box(
-            cid,
-            (sx / 2, sy / 2, sz / 2),
-            (*L.torso_center_xy, floor_z + sz / 2),
-            (0.25, 0.27, 0.3, 1.0),
-        )
-        eye = np.asarray(L.camera_eye)
-        mast_top = eye[2] + 0.05
-        mast_x = L.torso_center_xy[0] + sx / 2
-        self.static_bodies["camera_arm"] = _box(
-            cid,
-            ((eye[0] - mast_x) / 2 + 0.02, 0.015, 0.015),
-            ((eye[0] + mast_x) / 2 - 0.03, 0.0, mast_top),
-            (0.2, 0.2, 0.22, 1.0),
-        )
-        # The camera housing sits just behind the optical centre so it never occludes the view.
-        back = eye - 0.035 * default_camera(L).T_world_cam[:3, 2]
-        self.static_bodies["camera"] = _box(cid, (0.013, 0.031, 0.031), back, (0.1, 0.1, 0.1, 1.0))
-        floor = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
-        self.static_bodies["floor"] = p.createMultiBody(
-            0, floor, -1, basePosition=[0, 0, floor_z], physicsClientId=cid
-        )
-        self.static_bodies["bin"] = create_bin(self.region, cid)
 
     # ---------------------------------------------------------------- objects
     def add_object(self, asset: ObjectAsset | str, T_world_obj: np.ndarray) -> int:
@@ -196,10 +157,11 @@ class SimWorld:
 
     # ---------------------------------------------------------------- physics
     def step(self, n: int = 1) -> None:
-        """Advance the physics by ``n`` steps of 1/240 s."""
+        """Advance the physics by ``n`` steps of 1/240 s; the judge watches every step."""
         for _ in range(int(n)):
             p.stepSimulation(physicsClientId=self.client.id)
-        self.time += n * _TIME_STEP
+            self.time += _TIME_STEP
+            self.judge.observe(self.time)
 
     def settle(self, max_steps: int = 720, speed_tol: float = 1e-3) -> int:
         """Step until every task object is at rest (or ``max_steps``); returns steps taken."""

@@ -20,7 +20,7 @@ Examples
 from lifelong_manip.sim.objects.asset import ObjectAsset
 from lifelong_manip.sim.objects.builtin import BUILTIN_OBJECTS, builtin_object
 from lifelong_manip.sim.objects.bullet import create_object_body, get_object_pose, set_object_pose
-from lifelong_manip.sim.objects.cache import CACHE_ENV_VAR, cache_dir
+from lifelong_manip.cache import CACHE_ENV_VAR, cache_dir
 from lifelong_manip.sim.objects.catalog import load_objects
 from lifelong_manip.sim.objects.user import load_user_object
 

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from lifelong_manip.sim.objects.asset import ObjectAsset, rotation_x, rotation_y
-from lifelong_manip.sim.objects.cache import (
+from lifelong_manip.cache import (
     atomic_write_bytes,
     cache_dir,
     cached_entry,

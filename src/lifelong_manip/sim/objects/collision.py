@@ -18,7 +18,7 @@ import pybullet
 import trimesh
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
-from lifelong_manip.sim.objects.cache import cached_entry, content_hash
+from lifelong_manip.cache import cached_entry, content_hash
 from lifelong_manip.sim.objects.obj_io import read_obj_parts, write_obj
 
 logger = logging.getLogger(__name__)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lifelong_manip.sim.objects.cache import atomic_write_text
+from lifelong_manip.cache import atomic_write_text
 
 logger = logging.getLogger(__name__)
 

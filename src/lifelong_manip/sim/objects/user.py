@@ -23,7 +23,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from lifelong_manip.sim.objects.asset import ObjectAsset, solid_mass_properties
-from lifelong_manip.sim.objects.cache import (
+from lifelong_manip.cache import (
     atomic_write_bytes,
     atomic_write_text,
     cached_entry,

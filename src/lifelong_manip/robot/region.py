@@ -1,4 +1,4 @@
-"""The target region: a box-shaped bin on the table.
+"""The target region: the inner volume of a box-shaped bin on the table.
 
 The region an object must end up in is the bin's inner volume, from the top
 of its floor up to the rim. The default inner size (0.27 x 0.12 x 0.17 m)
@@ -12,11 +12,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as p
 
 from .layout import SceneLayout
 
-__all__ = ["TargetRegion", "create_bin"]
+__all__ = ["TargetRegion"]
 
 
 @dataclass(frozen=True)
@@ -66,43 +65,22 @@ class TargetRegion:
         local = (points - T[:3, 3]) @ T[:3, :3]
         return np.all(np.abs(local) <= self.inner_size / 2 + tol, axis=1)
 
+    def wall_boxes(self) -> list[tuple[str, np.ndarray, np.ndarray]]:
+        """The bin's floor and four walls as boxes in the region frame.
 
-def create_bin(region: TargetRegion, client: int, rgba=(0.55, 0.42, 0.3, 1.0)) -> int:
-    """Create the bin (floor and four walls) as one static body; returns its id."""
-    lx, ly, lz = region.inner_size
-    w = region.wall
-    parts = [  # (half extents, centre in the region frame)
-        ((lx / 2 + w, ly / 2 + w, w / 2), (0.0, 0.0, -lz / 2 - w / 2)),
-        ((w / 2, ly / 2 + w, lz / 2), (lx / 2 + w / 2, 0.0, 0.0)),
-        ((w / 2, ly / 2 + w, lz / 2), (-lx / 2 - w / 2, 0.0, 0.0)),
-        ((lx / 2, w / 2, lz / 2), (0.0, ly / 2 + w / 2, 0.0)),
-        ((lx / 2, w / 2, lz / 2), (0.0, -ly / 2 - w / 2, 0.0)),
-    ]
-    half = [list(h) for h, _ in parts]
-    centres = [list(c) for _, c in parts]
-    col = p.createCollisionShapeArray(
-        [p.GEOM_BOX] * len(parts),
-        halfExtents=half,
-        collisionFramePositions=centres,
-        physicsClientId=client,
-    )
-    vis = p.createVisualShapeArray(
-        [p.GEOM_BOX] * len(parts),
-        halfExtents=half,
-        visualFramePositions=centres,
-        rgbaColors=[list(rgba)] * len(parts),
-        physicsClientId=client,
-    )
-    from scipy.spatial.transform import Rotation
-
-    quat = Rotation.from_matrix(region.T_world_region[:3, :3]).as_quat()
-    body = p.createMultiBody(
-        baseMass=0.0,
-        baseCollisionShapeIndex=col,
-        baseVisualShapeIndex=vis,
-        basePosition=region.T_world_region[:3, 3].tolist(),
-        baseOrientation=quat.tolist(),
-        physicsClientId=client,
-    )
-    p.changeVisualShape(body, -1, specularColor=[0.05, 0.05, 0.05], physicsClientId=client)
-    return body
+        Returns
+        -------
+        list of (name, half_extents (3,), centre (3,))
+            Names ``bin_floor``, ``bin_wall_x+``, ``bin_wall_x-``, ``bin_wall_y+``,
+            ``bin_wall_y-``; centres in the region frame (m).
+        """
+        lx, ly, lz = self.inner_size
+        w = self.wall
+        parts = [
+            ("bin_floor", (lx / 2 + w, ly / 2 + w, w / 2), (0.0, 0.0, -lz / 2 - w / 2)),
+            ("bin_wall_x+", (w / 2, ly / 2 + w, lz / 2), (lx / 2 + w / 2, 0.0, 0.0)),
+            ("bin_wall_x-", (w / 2, ly / 2 + w, lz / 2), (-lx / 2 - w / 2, 0.0, 0.0)),
+            ("bin_wall_y+", (lx / 2, w / 2, lz / 2), (0.0, ly / 2 + w / 2, 0.0)),
+            ("bin_wall_y-", (lx / 2, w / 2, lz / 2), (0.0, -ly / 2 - w / 2, 0.0)),
+        ]
+        return [(n, np.array(h), np.array(c)) for n, h, c in parts]

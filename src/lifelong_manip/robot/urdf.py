@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pybullet_data
 
+from ..cache import cache_dir, content_hash
 from ..fileio import atomic_write_text
-from .objects.cache import cache_dir, content_hash
 
 __all__ = [
     "SUCTION_CUP_LENGTH",

@@ -2,17 +2,21 @@ import numpy as np
 import pytest
 
 from lifelong_manip.geometry.se3 import look_at, rotation_about_axis
-from lifelong_manip.sim.layout import SceneLayout
-from lifelong_manip.sim.robot import ParallelGripper, RobotState, SuctionTool
-from lifelong_manip.sim.robot_model import RobotModel
-from lifelong_manip.sim.sensor import default_camera
+from lifelong_manip.robot import (
+    ParallelGripper,
+    RobotModel,
+    RobotState,
+    SceneLayout,
+    SuctionTool,
+    default_camera,
+)
 
 LAYOUT = SceneLayout()
 
 
 @pytest.fixture(scope="module")
 def model():
-    m = RobotModel(renderer="tiny")
+    m = RobotModel()
     yield m
     m.close()
 
