@@ -1,29 +1,47 @@
-"""Pose figures: one iteration's speed against a numpy peer, registration success, rejection,
-tracking.
+"""Pose figures: render + score speed against two peers, registration, rejection, tracking.
 
-Usage: python benchmarks/bench_pose.py [--poses 50] [--track-frames 300] [--seed 0]
+Usage: python benchmarks/bench_pose.py [--poses 10] [--real-poses 2] [--seed 1]
+       [--track-frames 300] [--skip-real] [--skip-track] [--calibrate]
 
-- ``ms_per_iter``: one whole iteration of Algorithm 1 with 625 particles (diffusion,
-  rendering and scoring, resampling) in the RoI of an object about 0.7 m away,
-  timed in the particle filter's own loop, median; ``render_score_ms`` its
-  rendering and scoring alone (``render_inliers``); ``peer_ms_per_iter`` the same
-  iteration with ``peer_numpy_render.py`` (vectorised numpy, one point per pixel)
-  rendering and scoring the same RoI; ``speedup`` = peer / ours.
-- ``register_success``: fraction of ``--poses`` random resting poses per built-in
-  object (noisy camera, segmentation from depth) where the full (ground-truth mesh)
-  model is registered within 1 cm and 10 degrees, or within 1 cm ADD-S: the
-  procedural objects are symmetric in shape (boxes under half turns, the bottles
-  about their axis), which depth alone cannot tell apart. ``register_success_strict``
-  counts 1 cm and 10 degrees only. ``register_success_partial``: the same with a model
-  fused from the torso camera's view of another pose of the object (one side only).
-- ``register_s``: median seconds of one whole registration (full model).
-- ``reject_true_negative``: fraction of trials in which another object's model is
-  rejected (no registration) on the frame.
+Frames are simulated (noisy camera, segmentation from depth) and cached under
+``--cache`` (default ``/tmp/lifelong_manip_bench_pose``), so that a second run or
+a calibration does not render them again; the simulator's truth only scores.
+
+- ``render_score_ms``: rendering and scoring 625 poses of the cracker box's full
+  model in the RoI of its frame (``render_inliers``), median; ``numpy_ms`` the
+  same poses, RoI and model points with ``peer_numpy_render.py`` (float32,
+  back-face culling, z-buffer by sorting, threads), ``open3d_ms`` with Open3D's
+  ``RaycastingScene`` on the true mesh (ray casting the RoI's pixels, compiled);
+  ``speedup_numpy`` and ``speedup_open3d`` are peer / ours. ``ms_per_iter``: one
+  whole iteration of Algorithm 1 (diffusion, rendering and scoring, resampling),
+  timed in the particle filter's own loop.
+- Registration, over ``--poses`` random resting poses of each built-in object
+  (seed ``--seed``): ``accept_true_positive`` the fraction where the object's own
+  full (ground-truth mesh) model is accepted, whatever its pose;
+  ``accept_true_positive_partial`` the same for a model fused from the torso
+  camera's first view of another pose of the object (one side only);
+  ``reject_true_negative`` the fraction of wrong pairings (each other object's
+  full model on the frame) that are rejected. ``register_success``: accepted full
+  models within 1 cm and 10 degrees, the rotation error taken up to the object's
+  declared proper symmetries (``ObjectAsset.symmetries``), over all poses;
+  ``register_success_accepted`` the same over the accepted ones;
+  ``register_success_adds`` within 1 cm ADD-S; ``register_success_partial`` the
+  partial model's success (symmetric rotation). ``register_s``: median seconds of
+  one registration (full model).
+- The same on the real YCB objects of ``--ycb`` (default ``../shared/ycb-dev``,
+  skipped with a reason when missing): ``accept_true_positive_real`` (own mesh
+  model) and ``reject_true_negative_real`` (every other object's mesh), over
+  ``--real-poses`` poses each.
+- ``--calibrate``: choose the rejection thresholds (``min_explained``,
+  ``max_see_through``) on the frames of ``--seed`` from the tests of every
+  hypothesis checked, print them and the rates they give; report on another seed.
 - ``track_err_mm``, ``track_err_deg``, ``track_fps``: a scripted ``--track-frames``
   in-hand motion (lift, turn 180 degrees about z in front of the camera) of the
   cracker box, tracked from a model initialised from its first view and fused along
   the way; the hand's forward kinematics carry a small error (0.5 mm, 0.2 degrees per
-  frame); fps counts tracking and fusion, not the simulator.
+  frame); fps counts tracking and fusion, not the simulator. ``track_lost_frame``:
+  the object is then knocked out of the hand (it drops away while the hand goes on)
+  and the tracker must report it lost; the number of frames it took (-1: never).
 
 The last line is one JSON object with these keys.
 """
@@ -32,10 +50,18 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
+import os
+import subprocess
 import time
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
+from lifelong_manip.geometry.camera import CameraModel
+from lifelong_manip.geometry.frame import RGBDFrame
+from lifelong_manip.geometry.plane import Plane
 from lifelong_manip.geometry.se3 import make_transform, rotation_about_axis, se3_exp
 from lifelong_manip.geometry.so3 import random_rotations
 from lifelong_manip.perception import find_table, segment_object
@@ -46,32 +72,120 @@ from lifelong_manip.pose import (
     TrackerConfig,
     add_s_distance,
     pose_errors,
+    pose_success,
     roi_of_mask,
 )
-from lifelong_manip.sim.objects import BUILTIN_OBJECTS, builtin_object, set_object_pose
+from lifelong_manip.sim.objects import (
+    BUILTIN_OBJECTS,
+    builtin_object,
+    load_user_object,
+    set_object_pose,
+)
 from lifelong_manip.sim.tasks import generate_tasks
 from lifelong_manip.sim.world import SimWorld
 from lifelong_manip.tsdf import TSDFVolume
 from lifelong_manip.tsdf.render import SplatModel, render_inliers
+from lifelong_manip.tsdf.storage import load_volume, save_volume
 from peer_numpy_render import render_and_score
 
+logger = logging.getLogger("bench_pose")
 
-def iteration_speed(world, rng, repeats=10, n_iterations=10):
-    """Ms per iteration of Algorithm 1 (ours, its render + score, the peer's), same RoI.
+_HERE = Path(__file__).resolve().parent
+DEFAULT_YCB = _HERE.parent.parent / "shared" / "ycb-dev"
 
-    The whole iteration (diffusion, rendering and scoring, resampling) is timed in
-    the particle filter's own search loop (``ParticleFilter._search``, which
-    ``estimate`` runs), over ``n_iterations`` iterations from a uniform start;
-    rendering and scoring alone (``render_inliers``) and the numpy peer on 625
-    random poses about the object. The peer's iteration is its render + score
-    plus the same diffusion and resampling time as ours.
+
+# ------------------------------------------------------------------------ frames
+def _save_frame(path: Path, frame, mask, table, truth) -> None:
+    np.savez_compressed(
+        path,
+        rgb=frame.rgb,
+        depth=frame.depth,
+        camera=json.dumps(frame.camera.to_dict()),
+        mask=mask,
+        table=np.concatenate([table.normal, [table.d]]),
+        truth=truth,
+    )
+
+
+def _load_frame(path: Path):
+    data = np.load(path)
+    camera = CameraModel.from_dict(json.loads(str(data["camera"])))
+    frame = RGBDFrame(data["rgb"], data["depth"], camera)
+    table = Plane(data["table"][:3], float(data["table"][3]))
+    return frame, data["mask"], table, data["truth"]
+
+
+def object_frames(world, asset, n_poses, seed, cache: Path):
+    """``n_poses + 1`` noisy frames of one object at random resting poses (cached).
+
+    Returns a list of ``(frame, mask, table, T_world_obj_true)``; the first is the
+    view the partial model is fused from.
     """
-    task = generate_tasks({"cracker_box": 1}, rng, world.layout)[0]
-    world.setup_task(task)
-    frame = world.capture(rng)
-    table = find_table(frame, rng)
-    mask = segment_object(frame, table, workspace=world.layout.workspace())
-    model = SplatModel.from_mesh(builtin_object("cracker_box").mesh)
+    folder = cache / f"seed{seed}" / asset.name
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = [folder / f"{k:03d}.npz" for k in range(n_poses + 1)]
+    if not all(p.exists() for p in paths):
+        rng = np.random.default_rng([seed, sum(map(ord, asset.name))])
+        tasks = generate_tasks({asset.name: n_poses + 1}, rng, world.layout, {asset.name: asset})
+        for task, path in zip(tasks, paths, strict=True):
+            if path.exists():
+                continue
+            body = world.setup_task(task, asset)
+            frame = world.capture(rng)
+            table = find_table(frame, rng)
+            mask = segment_object(frame, table, workspace=world.layout.workspace())
+            _save_frame(path, frame, mask, table, world.judge.object_pose(body))
+    return [_load_frame(p) for p in paths]
+
+
+def partial_model(frames, asset, cache: Path, seed: int):
+    """The model fused from the first frame and its asset-frame offset ``T_asset_model``."""
+    path = cache / f"seed{seed}" / asset.name / "partial.tsdf"
+    frame, mask, table, truth = frames[0]
+    volume = load_volume(path) if path.exists() else None
+    if volume is None:
+        volume = TSDFVolume.from_first_view(frame, mask, table)
+        save_volume(volume, path)
+    return volume, np.linalg.inv(truth) @ volume.T_world_obj
+
+
+# ------------------------------------------------------------------------ speed
+def _open3d_peer(mesh, Ts_cam_obj, K, roi, observed, threshold, batch=16):
+    """Open3D ``RaycastingScene`` on the true mesh: inliers ``(P,)``, seconds (render + score).
+
+    The RoI's rays of ``batch`` poses at a time are cast in one call (all threads).
+    """
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(
+        o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),
+        o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)),
+    )
+    x0, y0, w, h = roi
+    u, v = np.meshgrid(np.arange(x0, x0 + w), np.arange(y0, y0 + h))
+    dirs = np.stack(
+        [(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones(u.shape)], -1
+    ).reshape(-1, 3)
+    obs = observed.reshape(-1)
+    t0 = time.perf_counter()
+    scores = np.zeros(len(Ts_cam_obj), np.int64)
+    for s in range(0, len(Ts_cam_obj), batch):
+        T_obj_cam = np.linalg.inv(Ts_cam_obj[s : s + batch])
+        d = np.einsum("pij,nj->pni", T_obj_cam[:, :3, :3], dirs)  # object-frame rays
+        o = np.broadcast_to(T_obj_cam[:, None, :3, 3], d.shape)
+        rays = np.concatenate([o, d], -1).astype(np.float32).reshape(-1, 6)
+        hit = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().reshape(len(d), -1)
+        # The rays' camera z component is 1, so the hit distance t is the depth.
+        scores[s : s + batch] = np.count_nonzero((obs > 0) & (np.abs(hit - obs) < threshold), 1)
+    return scores, time.perf_counter() - t0
+
+
+def speed(frames, rng, repeats=5, n_iterations=10):
+    """Ms of render + score of 625 poses: ours, numpy peer, Open3D; and one iteration."""
+    frame, mask, _, _ = frames[1]
+    mesh = builtin_object("cracker_box").mesh
+    model = SplatModel.from_mesh(mesh)
     roi = roi_of_mask(mask & frame.valid, 0.3, frame.camera.shape)
     x0, y0, w, h = roi
     observed = np.where(mask, frame.depth, 0)[y0 : y0 + h, x0 : x0 + w].astype(np.float32)
@@ -82,94 +196,182 @@ def iteration_speed(world, rng, repeats=10, n_iterations=10):
     model_centre = model.points.mean(axis=0).astype(np.float64)
     T_centre_obj = make_transform(np.eye(3), -model_centre)
     radius = float(np.max(np.linalg.norm(model.points - model_centre, axis=1)))
+    K, thr = frame.camera.K, config.inlier_threshold
+    points, normals = model.points.astype(np.float32), model.normals.astype(np.float32)
 
-    def search():
-        pf._search(model, T_centre_obj, centre, radius, frame.camera, roi, observed, rng)
+    def timed(fn):
+        fn()
+        out = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            out.append(time.perf_counter() - t0)
+        return 1000 * float(np.median(out))
 
-    def ours():
-        render_inliers(model, Ts, frame.camera, roi, observed, config.inlier_threshold)
-
-    def peer():
-        points = model.points.astype(np.float64)
-        render_and_score(points, Ts, frame.camera.K, roi, observed, config.inlier_threshold)
-
-    search()
-    ours()
-    t_search, t_ours, t_peer = [], [], []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        search()
-        t_search.append((time.perf_counter() - t0) / n_iterations)
-        t0 = time.perf_counter()
-        ours()
-        t_ours.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        peer()
-        t_peer.append(time.perf_counter() - t0)
-    iteration, render_score = 1000 * np.median(t_search), 1000 * np.median(t_ours)
-    peer_iteration = 1000 * np.median(t_peer) + max(iteration - render_score, 0.0)
-    distance = float(np.linalg.norm(centre))
-    return iteration, render_score, peer_iteration, distance, roi, model.n_points
-
-
-def _success(result, truth, points):
-    if not result.accepted:
-        return False, False
-    t_err, r_err = pose_errors(result.T_world_obj, truth)
-    strict = t_err < 0.01 and r_err < 10.0
-    return strict or add_s_distance(points, result.T_world_obj, truth) < 0.01, strict
-
-
-def registration(world, n_poses, rng):
-    """Success rates, times and true negatives over random poses of every object."""
-    pf = ParticleFilter()
-    full = {name: SplatModel.from_mesh(builtin_object(name).mesh) for name in BUILTIN_OBJECTS}
-    samples = {name: builtin_object(name).mesh.sample(2000, seed=0) for name in BUILTIN_OBJECTS}
-    rows = {}
-    times, negatives = [], []
-    for i, name in enumerate(BUILTIN_OBJECTS):
-        tasks = generate_tasks({name: n_poses + 1}, rng, world.layout)
-        # The partial model: the torso camera's first view of the first pose.
-        body = world.setup_task(tasks[0])
-        frame = world.capture(rng)
-        table = find_table(frame, rng)
-        mask = segment_object(frame, table, workspace=world.layout.workspace())
-        partial = TSDFVolume.from_first_view(frame, mask, table)
-        T_partial = partial.T_world_obj  # object frame of the partial model at that pose
-        T_true0 = world.judge.object_pose(body)
-        T_asset_partial = np.linalg.inv(T_true0) @ T_partial
-        ok = ok_strict = ok_partial = 0
-        for task in tasks[1:]:
-            body = world.setup_task(task)
-            truth = world.judge.object_pose(body)
-            frame = world.capture(rng)
-            table = find_table(frame, rng)
-            mask = segment_object(frame, table, workspace=world.layout.workspace())
-            result = pf.estimate(full[name], frame, mask, table, rng)
-            times.append(result.seconds)
-            good, strict = _success(result, truth, samples[name])
-            ok += good
-            ok_strict += strict
-            result_p = pf.estimate(partial, frame, mask, table, rng)
-            if result_p.accepted:
-                result_p = _as_asset_pose(result_p, T_asset_partial)
-            ok_partial += _success(result_p, truth, samples[name])[0]
-            other = BUILTIN_OBJECTS[(i + 1) % len(BUILTIN_OBJECTS)]
-            negatives.append(not pf.estimate(full[other], frame, mask, table, rng).accepted)
-        rows[name] = (ok / n_poses, ok_strict / n_poses, ok_partial / n_poses)
-    return rows, float(np.median(times)), float(np.mean(negatives))
+    t_iter = timed(
+        lambda: pf._search(model, T_centre_obj, centre, radius, frame.camera, roi, observed, rng)
+    )
+    ours_ms = timed(lambda: render_inliers(model, Ts, frame.camera, roi, observed, thr))
+    spacing = model.spacing
+    peer_ms = timed(lambda: render_and_score(points, normals, Ts, K, roi, observed, thr, spacing))
+    ours_w = render_inliers(model, Ts, frame.camera, roi, observed, thr)[0]
+    peer_w = render_and_score(points, normals, Ts, K, roi, observed, thr, spacing)
+    agree = float(np.corrcoef(ours_w, peer_w)[0, 1])
+    try:
+        _open3d_peer(mesh, Ts[:16], K, roi, observed, thr)
+        runs = [_open3d_peer(mesh, Ts, K, roi, observed, thr) for _ in range(2)]
+        o3d_ms = 1000 * float(np.median([t for _, t in runs]))
+        o3d_w = runs[0][0]
+        agree_o3d = float(np.corrcoef(ours_w, o3d_w)[0, 1])
+    except ImportError as err:
+        logger.warning("Open3D peer skipped: %s", err)
+        o3d_ms, agree_o3d = float("nan"), float("nan")
+    return {
+        "ms_per_iter": t_iter / n_iterations,
+        "render_score_ms": ours_ms,
+        "numpy_ms": peer_ms,
+        "open3d_ms": o3d_ms,
+        "speedup_numpy": peer_ms / ours_ms,
+        "speedup_open3d": o3d_ms / ours_ms,
+        "weights_corr_numpy": agree,
+        "weights_corr_open3d": agree_o3d,
+        "distance_m": float(np.linalg.norm(centre)),
+        "roi": roi,
+        "n_points": model.n_points,
+    }
 
 
-def _as_asset_pose(result, T_asset_partial):
-    """The asset frame's pose from a partial model's pose (for scoring against the truth)."""
-    from dataclasses import replace
-
-    T_world_asset = result.T_world_obj @ np.linalg.inv(T_asset_partial)
-    return replace(result, T_world_obj=T_world_asset)
+# ----------------------------------------------------------------- registration
+def _trial(pf, model, frame, mask, table, rng):
+    result = pf.estimate(model, frame, mask, table, rng)
+    return result
 
 
+def _checks(result):
+    return [
+        (c.explained, c.see_through, c.beta_free, c.beta_collide, c.residual, c.explained_tight)
+        for c in result.checks
+    ]
+
+
+def _accepted(checks, cfg):
+    """The index of the first check passing ``cfg``'s thresholds, or -1."""
+    for i, (ex, st, bf, bc, *_) in enumerate(checks):
+        if ex >= cfg.min_explained and st < cfg.max_see_through and bf < cfg.beta_free:
+            if bc < cfg.beta_collide:
+                return i
+    return -1
+
+
+def registration(assets, frames, partials, pf, rng, symmetric=True):
+    """Every right and wrong pairing on every frame: a list of trial records."""
+    models = {name: SplatModel.from_mesh(a.mesh) for name, a in assets.items()}
+    samples = {name: a.mesh.sample(2000, seed=0) for name, a in assets.items()}
+    trials = []
+    for name, asset in assets.items():
+        sym = getattr(asset, "symmetries", None)
+        for frame, mask, table, truth in frames[name][1:]:
+            for other in assets:
+                kinds = [("full", models[other])]
+                if other == name and partials is not None:
+                    kinds.append(("partial", partials[name][0]))
+                for kind, model in kinds:
+                    result = _trial(pf, model, frame, mask, table, rng)
+                    rec = {
+                        "object": name,
+                        "model": other,
+                        "kind": kind,
+                        "right": other == name,
+                        "seconds": result.seconds,
+                        "checks": _checks(result),
+                    }
+                    # The pose of each checked hypothesis is scored (for recalibration).
+                    if other == name:
+                        rec["success"] = []
+                        rec["success_adds"] = []
+                        for T_cam in _checked_poses(result):
+                            T = frame.camera.T_world_cam @ T_cam
+                            if kind == "partial":
+                                T = T @ np.linalg.inv(partials[name][1])
+                            rec["success"].append(
+                                bool(pose_success(T, truth, sym if symmetric else None))
+                            )
+                            rec["success_adds"].append(
+                                bool(
+                                    np.linalg.norm(T[:3, 3] - truth[:3, 3]) < 0.01
+                                    and add_s_distance(samples[name], T, truth) < 0.01
+                                )
+                            )
+                    trials.append(rec)
+    return trials
+
+
+def _checked_poses(result):
+    return [c.T_cam_obj for c in result.checks]
+
+
+def rates(trials, cfg):
+    """Acceptance, rejection and success rates of trial records under ``cfg``'s thresholds."""
+    out = {}
+    groups = {
+        "tp_full": [t for t in trials if t["right"] and t["kind"] == "full"],
+        "tp_partial": [t for t in trials if t["right"] and t["kind"] == "partial"],
+        "tn": [t for t in trials if not t["right"]],
+    }
+    for key, group in groups.items():
+        picks = [_accepted(t["checks"], cfg) for t in group]
+        if key == "tn":
+            out["reject_true_negative"] = _mean([p < 0 for p in picks])
+            continue
+        acc = [p >= 0 for p in picks]
+        ok = [p >= 0 and t["success"][p] for p, t in zip(picks, group, strict=True)]
+        ok_adds = [p >= 0 and t["success_adds"][p] for p, t in zip(picks, group, strict=True)]
+        suffix = "" if key == "tp_full" else "_partial"
+        out[f"accept_true_positive{suffix}"] = _mean(acc)
+        out[f"register_success{suffix}"] = _mean(ok)
+        out[f"register_success_accepted{suffix}"] = _mean(ok) / max(_mean(acc), 1e-9)
+        out[f"register_success_adds{suffix}"] = _mean(ok_adds)
+    return out
+
+
+def _mean(values):
+    return float(np.mean(values)) if len(values) else float("nan")
+
+
+def calibrate(trials, base: ParticleFilterConfig):
+    """Thresholds that best separate right from wrong pairings on these trials.
+
+    Over a grid of ``(min_explained, max_see_through)`` the pair maximising the
+    smallest of (true negatives, full true positives, partial true positives) is
+    chosen; ties go to the larger margin of the neighbouring grid points.
+    """
+    best, table = None, []
+    for ex in np.arange(0.50, 0.96, 0.01):
+        for st in np.arange(0.05, 0.41, 0.01):
+            cfg = replace(
+                base, min_explained=round(float(ex), 2), max_see_through=round(float(st), 2)
+            )
+            r = rates(trials, cfg)
+            score = min(
+                r["reject_true_negative"],
+                r["accept_true_positive"],
+                r.get("accept_true_positive_partial", 1.0),
+            )
+            table.append((score, cfg.min_explained, cfg.max_see_through, r))
+    table.sort(key=lambda row: -row[0])
+    top = table[0][0]
+    candidates = [row for row in table if row[0] >= top - 1e-9]
+    # Among the best, the one in the middle of the plateau.
+    exs = np.array([row[1] for row in candidates])
+    sts = np.array([row[2] for row in candidates])
+    mid = np.argmin((exs - np.median(exs)) ** 2 + (sts - np.median(sts)) ** 2)
+    best = candidates[mid]
+    return best[1], best[2], best[3], len(candidates)
+
+
+# --------------------------------------------------------------------- tracking
 def tracking(world, n_frames, rng):
-    """Mean errors (mm, deg) and fps of tracking + fusion over a scripted in-hand motion."""
+    """Mean errors (mm, deg), fps of tracking + fusion, and frames to notice a lost object."""
     task = generate_tasks({"cracker_box": 1}, rng, world.layout)[0]
     body = world.setup_task(task)
     frame = world.capture(rng)
@@ -190,7 +392,7 @@ def tracking(world, n_frames, rng):
     T_asset_model = np.linalg.inv(T0) @ volume.T_world_obj
     tracker = Tracker(volume, volume.T_world_obj, rng, TrackerConfig())
     ee_prev = T0
-    errors, elapsed = [], 0.0
+    errors, elapsed, lost_early = [], 0.0, 0
     noise_rng = np.random.default_rng(7)
     for T in poses:
         set_object_pose(body, T, world.client.id)
@@ -202,62 +404,157 @@ def tracking(world, n_frames, rng):
         t0 = time.perf_counter()
         result = tracker.step(frame, ee_prev, ee)
         elapsed += time.perf_counter() - t0
+        lost_early += bool(result.lost)
         ee_prev = ee
         errors.append(pose_errors(result.T_world_obj @ np.linalg.inv(T_asset_model), T))
     errors = np.array(errors)
-    return 1000 * errors[:, 0].mean(), errors[:, 1].mean(), n_frames / elapsed
+    # Knocked out of the hand: the object falls to the table while the hand goes on up.
+    T_hand = poses[-1]
+    T_obj = poses[-1].copy()
+    lost_frame = -1
+    for k in range(1, 16):
+        hand = T_hand.copy()
+        hand[:3, 3] += [0.0, 0.0, 0.01 * k]
+        T_obj = T_obj.copy()
+        T_obj[:3, 3] += [0.0, 0.03, -0.02]
+        set_object_pose(body, T_obj, world.client.id)
+        frame = world.capture(rng)
+        result = tracker.step(frame, ee_prev, hand)
+        ee_prev = hand
+        if result.lost:
+            lost_frame = k
+            break
+    return (
+        1000 * errors[:, 0].mean(),
+        errors[:, 1].mean(),
+        n_frames / elapsed,
+        lost_early,
+        lost_frame,
+    )
+
+
+# ------------------------------------------------------------------------- main
+def _cpu_model() -> str:
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    for line in out.splitlines():
+        if line.startswith("Model name:"):
+            return line.split(":", 1)[1].strip()
+    return "unknown"
+
+
+def _ycb_assets(folder: Path):
+    if not folder.is_dir():
+        return None, f"{folder} is missing"
+    assets = {}
+    for sub in sorted(folder.iterdir()):
+        if sub.is_dir() and not sub.name.startswith("."):
+            asset = load_user_object(sub)
+            assets[asset.name] = asset
+    if not assets:
+        return None, f"{folder} holds no object folders"
+    return assets, ""
+
+
+def run_registration(world, assets, n_poses, seed, cache, pf, rng, partial=True):
+    frames = {name: object_frames(world, a, n_poses, seed, cache) for name, a in assets.items()}
+    partials = None
+    if partial:
+        partials = {n: partial_model(frames[n], a, cache, seed) for n, a in assets.items()}
+    return frames, registration(assets, frames, partials, pf, rng)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--poses", type=int, default=50)
+    parser.add_argument("--poses", type=int, default=10)
+    parser.add_argument("--real-poses", type=int, default=2)
     parser.add_argument("--track-frames", type=int, default=300)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--cache", type=Path, default=Path("/tmp/lifelong_manip_bench_pose"))
+    parser.add_argument("--ycb", type=Path, default=DEFAULT_YCB)
+    parser.add_argument("--skip-real", action="store_true")
+    parser.add_argument("--skip-track", action="store_true")
+    parser.add_argument("--calibrate", action="store_true")
     args = parser.parse_args()
+    logging.basicConfig(level=logging.WARNING)
     rng = np.random.default_rng(args.seed)
+    pf = ParticleFilter()
+    cfg = pf.config
+    out: dict = {}
+    builtins = {name: builtin_object(name) for name in BUILTIN_OBJECTS}
     with SimWorld(with_robot=False) as world:
-        ours_ms, render_ms, peer_ms, dist, roi, n_pts = iteration_speed(world, rng)
-        rows, register_s, true_negative = registration(world, args.poses, rng)
-        track_mm, track_deg, track_fps = tracking(world, args.track_frames, rng)
-    success = float(np.mean([r[0] for r in rows.values()]))
-    strict = float(np.mean([r[1] for r in rows.values()]))
-    partial = float(np.mean([r[2] for r in rows.values()]))
-    print(
-        f"one iteration, 625 particles, object at {dist:.2f} m, RoI {roi[2]}x{roi[3]}, "
-        f"{n_pts} model points"
-    )
-    print(f"{'':28s} {'value':>10s}")
-    print(f"{'ms per iteration (ours)':28s} {ours_ms:10.1f}")
-    print(f"{'  of which render + score':28s} {render_ms:10.1f}")
-    print(f"{'ms per iteration (numpy)':28s} {peer_ms:10.1f}")
-    print(f"{'speedup':28s} {peer_ms / ours_ms:10.1f}")
-    print(f"registration over {args.poses} poses per object (full / strict / one-side model)")
-    for name, (a, b, c) in rows.items():
-        print(f"  {name:26s} {a:6.2f} {b:6.2f} {c:6.2f}")
-    print(f"{'median s per registration':28s} {register_s:10.2f}")
-    print(f"{'wrong model rejected':28s} {true_negative:10.2f}")
-    print(
-        f"tracking {args.track_frames} frames: {track_mm:.1f} mm, {track_deg:.1f} deg, "
-        f"{track_fps:.1f} fps"
-    )
-    print(
-        json.dumps(
-            {
-                "ms_per_iter": ours_ms,
-                "render_score_ms": render_ms,
-                "peer_ms_per_iter": peer_ms,
-                "speedup": peer_ms / ours_ms,
-                "register_success": success,
-                "register_success_strict": strict,
-                "register_success_partial": partial,
-                "register_s": register_s,
-                "reject_true_negative": true_negative,
-                "track_err_mm": track_mm,
-                "track_err_deg": track_deg,
-                "track_fps": track_fps,
-            }
+        frames, trials = run_registration(
+            world, builtins, args.poses, args.seed, args.cache, pf, rng
         )
+        real_trials, real_reason = None, ""
+        if not args.skip_real:
+            ycb, real_reason = _ycb_assets(args.ycb)
+            if ycb is not None:
+                _, real_trials = run_registration(
+                    world, ycb, args.real_poses, args.seed, args.cache, pf, rng, partial=False
+                )
+        if not args.calibrate:
+            out.update(speed(frames["cracker_box"], rng))
+            if not args.skip_track:
+                mm, deg, fps, lost_early, lost = tracking(world, args.track_frames, rng)
+                out.update(
+                    track_err_mm=mm,
+                    track_err_deg=deg,
+                    track_fps=fps,
+                    track_false_lost=lost_early,
+                    track_lost_frame=lost,
+                )
+    cache_file = args.cache / f"trials-seed{args.seed}.json"
+    cache_file.write_text(json.dumps({"builtin": trials, "real": real_trials}))
+    if args.calibrate:
+        ex, st, r, n = calibrate(trials + (real_trials or []), cfg)
+        print(
+            f"calibrated on seed {args.seed}: min_explained {ex}, max_see_through {st} ({n} ties)"
+        )
+        tuned = replace(cfg, min_explained=ex, max_see_through=st)
+        out.update(rates(trials, tuned))
+        if real_trials:
+            r = rates(real_trials, tuned)
+            out.update(
+                accept_true_positive_real=r["accept_true_positive"],
+                reject_true_negative_real=r["reject_true_negative"],
+            )
+        out.update(min_explained=ex, max_see_through=st, calibration_seed=args.seed)
+        print(json.dumps(out))
+        return
+    out.update(rates(trials, cfg))
+    out["register_s"] = float(np.median([t["seconds"] for t in trials if t["right"]]))
+    if real_trials:
+        r = rates(real_trials, cfg)
+        out.update(
+            accept_true_positive_real=r["accept_true_positive"],
+            reject_true_negative_real=r["reject_true_negative"],
+            register_success_real_adds=r["register_success_adds"],
+        )
+    else:
+        print(f"real objects skipped: {real_reason or '--skip-real'}")
+    print(f"CPU: {_cpu_model()}, {os.cpu_count()} logical cores")
+    print(
+        f"render + score 625 poses, object at {out['distance_m']:.2f} m, RoI "
+        f"{out['roi'][2]}x{out['roi'][3]}, {out['n_points']} model points"
     )
+    for key in ("render_score_ms", "numpy_ms", "open3d_ms", "speedup_numpy", "speedup_open3d"):
+        print(f"  {key:34s} {out[key]:10.2f}")
+    print(f"  {'ms_per_iter (whole iteration)':34s} {out['ms_per_iter']:10.2f}")
+    print(f"registration, seed {args.seed}, {args.poses} poses per built-in object")
+    for key in sorted(k for k in out if k.startswith(("accept", "reject", "register"))):
+        print(f"  {key:34s} {out[key]:10.3f}")
+    if "track_fps" in out:
+        print(
+            f"tracking {args.track_frames} frames: {out['track_err_mm']:.1f} mm, "
+            f"{out['track_err_deg']:.1f} deg, {out['track_fps']:.1f} fps; knocked out of the "
+            f"hand: reported lost after {out['track_lost_frame']} frames "
+            f"({out['track_false_lost']} false alarms before)"
+        )
+    out.pop("roi")
+    print(json.dumps(out))
 
 
 if __name__ == "__main__":

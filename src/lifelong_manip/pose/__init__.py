@@ -1,16 +1,33 @@
 """Pose estimation of (partial) object models: the paper's particle filter (Algorithm 1)."""
 
 from .config import ParticleFilterConfig
-from .metrics import add_distance, add_s_distance, pose_errors
-from .particle_filter import ParticleFilter, PoseResult, as_splat_model, rendered_points
+from .metrics import (
+    add_distance,
+    add_s_distance,
+    pose_errors,
+    pose_success,
+    symmetric_pose_errors,
+    symmetric_rotation_error,
+)
+from .particle_filter import (
+    HypothesisCheck,
+    ParticleFilter,
+    PoseResult,
+    as_splat_model,
+    rendered_points,
+)
 from .scoring import count_inliers, roi_of_mask, roi_of_pixels, systematic_resample
 from .tracker import Tracker, TrackerConfig, TrackResult
 
 __all__ = [
+    "HypothesisCheck",
     "ParticleFilter",
     "add_distance",
     "add_s_distance",
     "pose_errors",
+    "pose_success",
+    "symmetric_pose_errors",
+    "symmetric_rotation_error",
     "ParticleFilterConfig",
     "PoseResult",
     "TrackResult",

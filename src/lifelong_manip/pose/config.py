@@ -66,7 +66,24 @@ class ParticleFilterConfig:
         Voxel size (m) of the scene TSDF built for the rejection tests.
     free_margin : float
         A rendered point counts as "in free space" when the scene TSDF there is
-        more than this (m) in front of the observed surface.
+        more than this (m) in front of the observed surface; a rendered pixel is
+        "seen through" when the observed depth lies more than this beyond it.
+    n_verify : int
+        The best distinct hypotheses (none within 2 mm and 2 degrees of a better
+        one) put to the rejection tests, best first; the first that passes them is
+        the registration.
+    min_explained : float
+        A hypothesis is rejected when its model explains fewer than this fraction
+        of the object's observed pixels (our addition to the paper's two tests; see
+        :class:`~lifelong_manip.pose.particle_filter.HypothesisCheck`). Calibrated
+        by ``benchmarks/bench_pose.py --calibrate`` on one seed.
+    max_see_through : float
+        A hypothesis is rejected when at least this fraction of its model's
+        rendered pixels lie in front of what the camera saw there (our addition;
+        calibrated with ``min_explained``).
+    unknown_tolerance : float
+        For a TSDF model, an observed point within about this distance (m) of the
+        model's unseen space counts as explained.
     """
 
     n_particles: int = 625
@@ -84,6 +101,10 @@ class ParticleFilterConfig:
     restart_below: float = 0.95
     scene_voxel: float = 0.005
     free_margin: float = 0.01
+    n_verify: int = 8
+    min_explained: float = 0.8
+    max_see_through: float = 0.15
+    unknown_tolerance: float = 0.003
 
     def __post_init__(self) -> None:
         if self.n_particles < 2:
@@ -92,16 +113,20 @@ class ParticleFilterConfig:
             raise ValueError(f"n_iterations must be >= 1, got {self.n_iterations}")
         if self.n_restarts < 0:
             raise ValueError(f"n_restarts must be >= 0, got {self.n_restarts}")
+        if self.n_verify < 1:
+            raise ValueError(f"n_verify must be >= 1, got {self.n_verify}")
         if self.init_depth < 0:
             raise ValueError(f"init_depth must be >= 0, got {self.init_depth}")
         if self.inlier_threshold <= 0:
             raise ValueError(f"inlier_threshold must be positive, got {self.inlier_threshold}")
         if not 0.0 <= self.elite_fraction < 1.0:
             raise ValueError(f"elite_fraction must be in [0, 1), got {self.elite_fraction}")
-        for name in ("beta_free", "beta_collide", "restart_below"):
+        for name in ("beta_free", "beta_collide", "restart_below", "max_see_through"):
             value = getattr(self, name)
             if not 0.0 < value <= 1.0:
                 raise ValueError(f"{name} must be in (0, 1], got {value}")
+        if not 0.0 <= self.min_explained <= 1.0:
+            raise ValueError(f"min_explained must be in [0, 1], got {self.min_explained}")
 
     def sigmas(self, iteration: int) -> tuple[float, float]:
         """Translation and rotation diffusion at ``iteration`` (0-based)."""

@@ -36,20 +36,71 @@ import numpy as np
 from ..geometry.camera import CameraModel
 from ..geometry.frame import RGBDFrame
 from ..geometry.plane import Plane
-from ..geometry.se3 import make_transform, se3_exp
+from ..geometry.se3 import invert_transform, make_transform, se3_exp
 from ..geometry.so3 import random_rotations
 from ..tsdf.render import SplatModel, render_depth, render_inliers
 from ..tsdf.scene import SceneTSDF
 from ..tsdf.volume import TSDFVolume
 from .config import ParticleFilterConfig
-from .scoring import roi_of_mask, systematic_resample
+from .scoring import roi_of_mask, roi_of_pixels, systematic_resample
 
-__all__ = ["ParticleFilter", "PoseResult", "as_splat_model", "rendered_points"]
+__all__ = [
+    "HypothesisCheck",
+    "ParticleFilter",
+    "PoseResult",
+    "as_splat_model",
+    "rendered_points",
+]
 
 logger = logging.getLogger(__name__)
 
 _MIN_PIXELS = 50  # fewer observed object pixels than this cannot support a registration
-_REJECTION_BATCH = 32
+
+
+@dataclass(frozen=True)
+class HypothesisCheck:
+    """The rejection tests of one pose hypothesis (see :meth:`ParticleFilter.check`).
+
+    Attributes
+    ----------
+    T_cam_obj : (4, 4) float64
+        The hypothesis, camera frame.
+    weight : int
+        Its pixel inlier count in the RoI (the particle filter's weight).
+    explained : float
+        Fraction of the object's observed pixels (mask and valid depth) that the
+        model explains at this pose: its rendered depth lies within ``d_thres`` of
+        the observed one, or (for a TSDF model) the observed point falls in the
+        model's unseen space, where a partial model cannot rule it out.
+    see_through : float
+        Fraction of the model's rendered pixels with a valid observed depth where
+        the camera saw more than ``free_margin`` beyond the model's surface: the
+        model would stand in space the camera looked through (any observed pixel,
+        table included, not only the object's).
+    residual : float
+        Mean absolute depth difference (m) between the model and the observation
+        over the object's pixels it explains by depth (the inliers).
+    explained_tight : float
+        ``explained`` with half the inlier threshold.
+    beta_free : float
+        The paper's test: fraction of the rendered points in the scene TSDF's
+        observed free space.
+    beta_collide : float
+        The paper's test: fraction of the rendered points below the table.
+    passed : bool
+        ``explained >= min_explained``, ``see_through < max_see_through``,
+        ``beta_free < beta1`` and ``beta_collide < beta2``.
+    """
+
+    T_cam_obj: np.ndarray
+    weight: int
+    explained: float
+    see_through: float
+    residual: float
+    explained_tight: float
+    beta_free: float
+    beta_collide: float
+    passed: bool
 
 
 @dataclass(frozen=True)
@@ -78,6 +129,11 @@ class PoseResult:
     searches : int
         Runs of the particle filter's loop (1 + the restarts taken; 0 when it did
         not run).
+    explained, see_through : float
+        The accepted hypothesis' :class:`HypothesisCheck` figures (for a rejected
+        registration: those of the best hypothesis; 0.0 when none was checked).
+    checks : tuple of HypothesisCheck
+        The rejection tests of the hypotheses checked, best first.
     """
 
     accepted: bool
@@ -91,6 +147,9 @@ class PoseResult:
     reason: str = ""
     roi: tuple[int, int, int, int] = (0, 0, 0, 0)
     searches: int = 0
+    explained: float = 0.0
+    see_through: float = 0.0
+    checks: tuple[HypothesisCheck, ...] = ()
 
 
 def as_splat_model(model) -> SplatModel:
@@ -160,6 +219,129 @@ class ParticleFilter:
             scene.free_space_ratio(pts, margin=self.config.free_margin),
             scene.below_table_ratio(pts, table),
         )
+
+    def check(
+        self,
+        model,
+        Ts_cam_obj: np.ndarray,
+        frame: RGBDFrame,
+        mask: np.ndarray,
+        table: Plane,
+        scene: SceneTSDF | None = None,
+    ) -> list[HypothesisCheck]:
+        """The rejection tests of the model at given poses (what :meth:`estimate` runs).
+
+        Parameters
+        ----------
+        model : TSDFVolume, trimesh.Trimesh or SplatModel
+            The object model in its own frame.
+        Ts_cam_obj : (P, 4, 4) or (4, 4) float
+            Poses of the model in the camera frame.
+        frame : RGBDFrame
+            Depth (metres) and camera.
+        mask : (H, W) bool
+            The object's pixels.
+        table : Plane
+            The support plane, world frame.
+        scene : SceneTSDF, optional
+            The frame's scene TSDF (for ``beta_free``); built around the object's
+            pixels if not given.
+
+        Returns
+        -------
+        list of HypothesisCheck
+            One per pose; ``weight`` is the inlier count in the whole image.
+
+        Raises
+        ------
+        ValueError
+            If the mask's shape differs from the frame's or it has no valid pixel.
+        """
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != frame.depth.shape:
+            raise ValueError(f"mask must have shape {frame.depth.shape}, got {mask.shape}")
+        observed_px = mask & frame.valid
+        if not observed_px.any():
+            raise ValueError("the mask covers no pixel with valid depth")
+        Ts = np.asarray(Ts_cam_obj, dtype=np.float64).reshape(-1, 4, 4)
+        splats = as_splat_model(model)
+        if scene is None:
+            points = frame.points(mask=observed_px)
+            c, r = points.mean(axis=0), float(np.max(np.linalg.norm(splats.points, axis=1)))
+            bounds = np.stack([c - r - 0.1, c + r + 0.1])
+            scene = SceneTSDF.from_frame(
+                frame, bounds_world=bounds, voxel_size=self.config.scene_voxel
+            )
+        unknown = _unknown_space(model, self.config.unknown_tolerance)
+        return self._verify(splats, Ts, None, frame, observed_px, table, scene, unknown)
+
+    def _verify(self, splats, Ts_cam_obj, weights, frame, observed_px, table, scene, unknown):
+        """:class:`HypothesisCheck` of each pose ``(P, 4, 4)``, rendered in one window.
+
+        The window is the object's pixel box grown by the RoI margin, joined with
+        the box of the model's points projected at every pose, so that a model
+        larger than the object is judged on all of its pixels (numpy, one
+        :func:`render_depth` call).
+        """
+        cfg = self.config
+        camera = frame.camera
+        roi = _check_window(splats.points, Ts_cam_obj, observed_px, cfg.roi_margin, camera)
+        x0, y0, w, h = roi
+        obs = frame.depth[y0 : y0 + h, x0 : x0 + w]
+        obj = observed_px[y0 : y0 + h, x0 : x0 + w]
+        n_obj = max(int(obj.sum()), 1)
+        rendered = render_depth(splats, Ts_cam_obj, camera, roi)
+        v_obj, u_obj = np.nonzero(obj)
+        z_obj = obs[v_obj, u_obj].astype(np.float64)
+        cam_obj = np.stack(
+            [
+                (u_obj + x0 - camera.cx) / camera.fx * z_obj,
+                (v_obj + y0 - camera.cy) / camera.fy * z_obj,
+                z_obj,
+            ],
+            axis=1,
+        )
+        checks = []
+        for j, r in enumerate(rendered):
+            both = (r > 0) & (obs > 0)
+            n_both = int(both.sum())
+            see_through = float(np.sum(both & (r < obs - cfg.free_margin))) / max(n_both, 1)
+            diff = np.abs(r - obs)
+            inlier = both & (diff < cfg.inlier_threshold)
+            hit = inlier[v_obj, u_obj]
+            residual = float(diff[v_obj, u_obj][hit].mean()) if hit.any() else 0.0
+            tight = both[v_obj, u_obj] & (diff[v_obj, u_obj] < 0.5 * cfg.inlier_threshold)
+            if unknown is not None and not hit.all():
+                T_obj_cam = invert_transform(Ts_cam_obj[j])
+                outside = ~hit
+                rest = cam_obj[outside] @ T_obj_cam[:3, :3].T + T_obj_cam[:3, 3]
+                in_unknown = unknown(rest)
+                hit[outside] = in_unknown
+                tight[outside] |= in_unknown
+            explained = float(hit.sum()) / n_obj
+            explained_tight = float(tight.sum()) / n_obj
+            b_free, b_collide = self._ratios(r, camera, roi, scene, table)
+            weight = int(np.sum(inlier & obj)) if weights is None else int(weights[j])
+            passed = (
+                explained >= cfg.min_explained
+                and see_through < cfg.max_see_through
+                and b_free < cfg.beta_free
+                and b_collide < cfg.beta_collide
+            )
+            checks.append(
+                HypothesisCheck(
+                    Ts_cam_obj[j].copy(),
+                    weight,
+                    explained,
+                    see_through,
+                    residual,
+                    explained_tight,
+                    b_free,
+                    b_collide,
+                    bool(passed),
+                )
+            )
+        return checks
 
     def _search(self, splats, T_centre_obj, centroid, radius, camera, roi, observed, rng):
         """One run of Algorithm 1's loop: start, then K rounds of diffuse-weigh-resample.
@@ -250,7 +432,8 @@ class ParticleFilter:
 
         searches = []
 
-        def reject(reason: str, roi=(0, 0, 0, 0), weight=0, ratio=0.0, bf=0.0, bc=0.0):
+        def reject(reason, roi=(0, 0, 0, 0), weight=0, ratio=0.0, bf=0.0, bc=0.0, *more):
+            ex, st, c = more if more else (0.0, 0.0, ())
             logger.info("no registration: %s", reason)
             return PoseResult(
                 False,
@@ -264,6 +447,9 @@ class ParticleFilter:
                 reason,
                 roi,
                 len(searches),
+                float(ex),
+                float(st),
+                c,
             )
 
         n_observed = int(observed_px.sum())
@@ -303,54 +489,131 @@ class ParticleFilter:
             )
             if searches[-1][0] >= cfg.restart_below * n_roi:
                 break
-        best_w, best_T = max(((w, T) for w, T, _, _ in searches), key=lambda wt: wt[0])
+        # Candidates, best first: the best hypothesis of every search, then the final
+        # particles of all of them.
+        bests = sorted(((w, T) for w, T, _, _ in searches), key=lambda wt: -wt[0])
+        best_w = bests[0][0]
         particles = np.concatenate([p for _, _, p, _ in searches])
         weights = np.concatenate([w for _, _, _, w in searches])
         order = np.argsort(-weights, kind="stable")
-        candidates = np.concatenate([best_T[None], particles[order]])
-        cand_w = np.concatenate([[best_w], weights[order]])
+        candidates = np.concatenate([np.stack([T for _, T in bests]), particles[order]])
+        cand_w = np.concatenate([[w for w, _ in bests], weights[order]])
         if best_w <= 0:
             return reject("no hypothesis explains any observed pixel", roi)
         if scene is None:
             c_world = camera.cam_to_world(centroid[None])[0]
             bounds = np.stack([c_world - radius - 0.05, c_world + radius + 0.05])
             scene = SceneTSDF.from_frame(frame, bounds_world=bounds, voxel_size=cfg.scene_voxel)
-        first = None
-        for start in range(0, len(candidates), _REJECTION_BATCH):
-            batch = candidates[start : start + _REJECTION_BATCH]
-            bw = cand_w[start : start + _REJECTION_BATCH]
-            if bw[0] <= 0:
-                break
-            rendered = render_depth(splats, batch @ T_centre_obj, camera, roi)
-            for j in range(len(batch)):
-                if bw[j] <= 0:
-                    break
-                b_free, b_collide = self._ratios(rendered[j], camera, roi, scene, table)
-                if first is None:
-                    first = (int(bw[j]), b_free, b_collide)
-                if b_free < cfg.beta_free and b_collide < cfg.beta_collide:
-                    T_cam_obj = batch[j] @ T_centre_obj
-                    return PoseResult(
-                        True,
-                        T_cam_obj,
-                        camera.T_world_cam @ T_cam_obj,
-                        int(bw[j]),
-                        float(bw[j]) / max(n_roi, 1),
-                        b_free,
-                        b_collide,
-                        time.perf_counter() - t_start,
-                        "",
-                        roi,
-                        len(searches),
-                    )
-        weight, b_free, b_collide = first if first else (best_w, 0.0, 0.0)
-        return reject(
-            f"every hypothesis failed the rejection tests (best: {b_free:.2f} of its points in "
-            f"free space, {b_collide:.2f} below the table; limits {cfg.beta_free}, "
-            f"{cfg.beta_collide})",
-            roi,
-            weight,
-            weight / max(n_roi, 1),
-            b_free,
-            b_collide,
+        chosen = _distinct_best(candidates, cand_w, cfg.n_verify)
+        checks = self._verify(
+            splats,
+            candidates[chosen] @ T_centre_obj,
+            cand_w[chosen],
+            frame,
+            observed_px,
+            table,
+            scene,
+            _unknown_space(model, cfg.unknown_tolerance),
         )
+        for j, check in zip(chosen, checks, strict=True):
+            if check.passed:
+                T_cam_obj = candidates[j] @ T_centre_obj
+                return PoseResult(
+                    True,
+                    T_cam_obj,
+                    camera.T_world_cam @ T_cam_obj,
+                    check.weight,
+                    check.weight / max(n_roi, 1),
+                    check.beta_free,
+                    check.beta_collide,
+                    time.perf_counter() - t_start,
+                    "",
+                    roi,
+                    len(searches),
+                    check.explained,
+                    check.see_through,
+                    tuple(checks),
+                )
+        best = checks[0]
+        return reject(
+            f"every hypothesis failed the rejection tests (best: explains {best.explained:.2f} "
+            f"of the object's pixels, need {cfg.min_explained}; {best.see_through:.2f} of its "
+            f"visible pixels seen through, limit {cfg.max_see_through}; {best.beta_free:.2f} "
+            f"of its points in free space, {best.beta_collide:.2f} below the table, limits "
+            f"{cfg.beta_free}, {cfg.beta_collide})",
+            roi,
+            best.weight,
+            best.weight / max(n_roi, 1),
+            best.beta_free,
+            best.beta_collide,
+            best.explained,
+            best.see_through,
+            tuple(checks),
+        )
+
+
+def _distinct_best(Ts: np.ndarray, weights: np.ndarray, n: int) -> np.ndarray:
+    """Indices of up to ``n`` hypotheses, best first, none within 2 mm and 2 degrees of another.
+
+    ``Ts (P, 4, 4)`` sorted by ``weights (P,)`` descending; hypotheses of weight 0
+    are never chosen (numpy).
+    """
+    chosen: list[int] = []
+    cos_limit = np.cos(np.deg2rad(2.0))
+    for i in range(len(Ts)):
+        if len(chosen) == n or weights[i] <= 0:
+            break
+        if chosen:
+            d_t = np.linalg.norm(Ts[chosen, :3, 3] - Ts[i, :3, 3], axis=1)
+            trace = np.einsum("kij,ij->k", Ts[chosen, :3, :3], Ts[i, :3, :3])
+            if np.any((d_t < 0.002) & ((trace - 1.0) / 2.0 > cos_limit)):
+                continue
+        chosen.append(i)
+    return np.asarray(chosen, dtype=np.int64)
+
+
+def _check_window(points, Ts_cam_obj, observed_px, margin, camera) -> tuple[int, int, int, int]:
+    """RoI ``(x0, y0, w, h)`` holding the grown object box and the model at every pose."""
+    v, u = np.nonzero(observed_px)
+    us, vs = [u.astype(np.float64)], [v.astype(np.float64)]
+    for T in Ts_cam_obj:
+        cam = points @ T[:3, :3].T + T[:3, 3]
+        front = cam[:, 2] > 1e-3
+        if front.any():
+            us.append(camera.fx * cam[front, 0] / cam[front, 2] + camera.cx)
+            vs.append(camera.fy * cam[front, 1] / cam[front, 2] + camera.cy)
+    u_all = np.clip(np.concatenate(us), -1.0, camera.width)
+    v_all = np.clip(np.concatenate(vs), -1.0, camera.height)
+    return roi_of_pixels(u_all, v_all, margin, camera.shape)
+
+
+def _unknown_space(model, tolerance: float):
+    """A test ``f(points (n, 3) object frame) -> (n,) bool`` of a TSDF model's unseen space.
+
+    True where the point lies within about ``tolerance`` of the model's conservative
+    volume U: unseen, or behind the observed surface and never carved. None for a
+    mesh or splat model (complete by assumption: every part of the object is on its
+    surface). The voxels of U are pooled into blocks of about ``tolerance`` and
+    grown by one block (numpy / scipy).
+    """
+    if not isinstance(model, TSDFVolume):
+        return None
+    from scipy.ndimage import binary_dilation
+
+    u = model.conservative_mask()
+    b = max(1, int(round(tolerance / model.voxel_size)))
+    pad = [(0, (-n) % b) for n in u.shape]
+    u = np.pad(u, pad)
+    nb = [n // b for n in u.shape]
+    blocks = u.reshape(nb[0], b, nb[1], b, nb[2], b).any(axis=(1, 3, 5))
+    blocks = binary_dilation(blocks, iterations=1)
+    origin, size = model.origin - 0.5 * model.voxel_size, b * model.voxel_size
+
+    def inside(points: np.ndarray) -> np.ndarray:
+        idx = np.floor((points - origin) / size).astype(np.int64)
+        ok = np.all((idx >= 0) & (idx < np.array(nb)), axis=1)
+        out = np.zeros(len(points), dtype=bool)
+        out[ok] = blocks[idx[ok, 0], idx[ok, 1], idx[ok, 2]]
+        return out
+
+    return inside

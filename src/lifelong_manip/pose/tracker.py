@@ -10,6 +10,15 @@ The particle filter of Algorithm 1 with the paper's four changes:
    ``u_t x_{t-1}``, grown by 30 %;
 4. no rejection tests.
 
+Our addition: the tracker notices when it has lost the object. After each step
+the estimate is rendered once and compared with the frame: its *support* is the
+fraction of the model's rendered pixels (with a valid observed depth) that the
+observation confirms within ``d_thres``. When the support stays under
+``min_support`` for ``lost_after`` frames in a row (the fit has collapsed: the
+object slipped or was knocked out of the hand), or the predicted model leaves the
+camera's view, the result says ``lost`` with the reason, nothing is fused, and
+the tracker stays lost until :meth:`Tracker.reset` (after a new registration).
+
 After each step the frame is integrated into the object's TSDF at the tracked
 pose. Object pixels are those inside the model's volume at that pose; the
 robot's pixels (from its own model) are excluded, and the other valid pixels
@@ -27,7 +36,7 @@ import numpy as np
 
 from ..geometry.frame import RGBDFrame
 from ..geometry.se3 import invert_transform, make_transform, se3_exp
-from ..tsdf.render import SplatModel, render_inliers
+from ..tsdf.render import SplatModel, render_depth, render_inliers
 from ..tsdf.volume import TSDFVolume
 from .config import ParticleFilterConfig
 from .scoring import roi_of_pixels, systematic_resample
@@ -57,6 +66,11 @@ class TrackerConfig:
         errors of 3.1, 3.3 and 4.1 mm at 15 to 22 frames per second, against 3.6,
         4.6 and 5.0 mm at 13 to 19 for 10: surface fused at slightly wrong poses
         feeds back into the model less often.
+    min_support : float
+        A frame whose estimate is supported by fewer than this fraction of its
+        rendered pixels is a bad fit (and is not fused).
+    lost_after : int
+        Bad fits in a row after which the object is reported lost.
     estimate_top : int
         The pose reported (and carried to the next frame) is the mean of this many
         best particles (translations averaged, rotations by their chordal mean),
@@ -77,6 +91,8 @@ class TrackerConfig:
     integrate: bool = True
     refresh_every: int = 20
     estimate_top: int = 3
+    min_support: float = 0.4
+    lost_after: int = 2
 
     def __post_init__(self) -> None:
         if self.n_particles < 1:
@@ -88,6 +104,10 @@ class TrackerConfig:
             )
         if self.refresh_every < 1:
             raise ValueError(f"refresh_every must be >= 1, got {self.refresh_every}")
+        if not 0.0 <= self.min_support <= 1.0:
+            raise ValueError(f"min_support must be in [0, 1], got {self.min_support}")
+        if self.lost_after < 1:
+            raise ValueError(f"lost_after must be >= 1, got {self.lost_after}")
 
 
 @dataclass(frozen=True)
@@ -106,6 +126,14 @@ class TrackResult:
         The scored window, image pixels.
     seconds : float
         Time of the step (tracking and fusion).
+    support : float
+        Fraction of the estimate's rendered pixels with a valid observed depth
+        that agree with it within ``d_thres`` (0 when none is rendered).
+    lost : bool
+        The tracker has lost the object (see the module docstring); the pose is
+        then the prediction from the end effector's motion, and nothing was fused.
+    reason : str
+        Why the object is lost ("" while tracked).
     """
 
     T_world_obj: np.ndarray
@@ -113,6 +141,9 @@ class TrackResult:
     inlier_ratio: float
     roi: tuple[int, int, int, int]
     seconds: float
+    support: float = 1.0
+    lost: bool = False
+    reason: str = ""
 
 
 class Tracker:
@@ -145,6 +176,23 @@ class Tracker:
         self.particles = np.repeat(T[None], self.config.n_particles, axis=0)
         self._frames = 0
         self._model = SplatModel.from_volume(volume)
+        self._bad = 0
+        self._lost = ""
+
+    @property
+    def lost(self) -> bool:
+        """Whether the object has been lost (until :meth:`reset`)."""
+        return bool(self._lost)
+
+    def reset(self, T_world_obj: np.ndarray) -> None:
+        """Start again from a new pose ``(4, 4)`` (e.g. a new registration), not lost."""
+        T = np.asarray(T_world_obj, dtype=np.float64)
+        if T.shape != (4, 4):
+            raise ValueError(f"T_world_obj must have shape (4, 4), got {T.shape}")
+        self.T_world_obj = T.copy()
+        self.particles = np.repeat(T[None], self.config.n_particles, axis=0)
+        self._bad = 0
+        self._lost = ""
 
     def step(
         self,
@@ -193,17 +241,31 @@ class Tracker:
         uv, z = camera.project(self._model.points @ T_cam_pred[:3, :3].T + T_cam_pred[:3, 3])
         seen = (z > 0) & (uv[:, 0] > -0.5) & (uv[:, 0] < camera.width - 0.5)
         seen &= (uv[:, 1] > -0.5) & (uv[:, 1] < camera.height - 0.5)
-        if not seen.any():
-            raise ValueError("the predicted pose puts the model out of the camera's view")
-        roi = roi_of_pixels(uv[seen, 0], uv[seen, 1], cfg.roi_margin, camera.shape)
-        x0, y0, w, h = roi
-        observed = frame.depth.copy()
         if exclude is not None:
             exclude = np.asarray(exclude, dtype=bool)
             if exclude.shape != frame.depth.shape:
                 raise ValueError(
                     f"exclude must have shape {frame.depth.shape}, got {exclude.shape}"
                 )
+        if self._lost or seen.mean() < 0.5:
+            # Lost before, or most of the model leaves the view: follow the hand only.
+            self._lost = self._lost or "the object left the camera's view"
+            self.T_world_obj = predicted
+            self.particles = u @ self.particles
+            return TrackResult(
+                predicted.copy(),
+                0,
+                0.0,
+                (0, 0, 0, 0),
+                time.perf_counter() - t0,
+                0.0,
+                True,
+                self._lost,
+            )
+        roi = roi_of_pixels(uv[seen, 0], uv[seen, 1], cfg.roi_margin, camera.shape)
+        x0, y0, w, h = roi
+        observed = frame.depth.copy()
+        if exclude is not None:
             observed[exclude] = 0.0
         observed = np.ascontiguousarray(observed[y0 : y0 + h, x0 : x0 + w], dtype=np.float32)
         weights, _ = render_inliers(
@@ -217,11 +279,22 @@ class Tracker:
         self.particles = particles[systematic_resample(weights, n, self.rng)]
         self.particles[0] = self.T_world_obj
 
-        if cfg.integrate:
+        support = _support(
+            self._model, T_cam_world @ self.T_world_obj, camera, roi, observed, cfg.inlier_threshold
+        )
+        good = support >= cfg.min_support
+        self._bad = 0 if good else self._bad + 1
+        if self._bad >= cfg.lost_after:
+            self._lost = (
+                f"the fit collapsed: {support:.2f} of the model's pixels supported "
+                f"for {self._bad} frames (need {cfg.min_support})"
+            )
+            logger.info("tracking lost: %s", self._lost)
+        if cfg.integrate and good:
             self._integrate(frame, exclude)
-        self._frames += 1
-        if cfg.integrate and self._frames % cfg.refresh_every == 0:
-            self._model = SplatModel.from_volume(self.volume)
+            self._frames += 1
+            if self._frames % cfg.refresh_every == 0:
+                self._model = SplatModel.from_volume(self.volume)
         n_obs = max(int(np.count_nonzero(observed)), 1)
         return TrackResult(
             self.T_world_obj.copy(),
@@ -229,6 +302,9 @@ class Tracker:
             float(weights[best]) / n_obs,
             roi,
             time.perf_counter() - t0,
+            support,
+            bool(self._lost),
+            self._lost,
         )
 
     def _integrate(self, frame: RGBDFrame, exclude: np.ndarray | None) -> None:
@@ -252,6 +328,19 @@ class Tracker:
             depth = np.where(exclude, 0.0, depth).astype(np.float32)
             mask &= ~exclude
         self.volume.integrate(depth, camera, T_cam_obj, mask=mask, rgb=frame.rgb, skip_carved=True)
+
+
+def _support(model, T_cam_obj, camera, roi, observed, threshold) -> float:
+    """Fraction of the model's rendered pixels (observed valid) that agree within ``threshold``.
+
+    ``observed (h, w)`` is the RoI's depth (0 = none); one :func:`render_depth` call.
+    """
+    rendered = render_depth(model, T_cam_obj, camera, roi)[0]
+    both = (rendered > 0) & (observed > 0)
+    n = int(np.count_nonzero(both))
+    if n == 0:
+        return 0.0
+    return float(np.count_nonzero(both & (np.abs(rendered - observed) < threshold))) / n
 
 
 def _box_window(camera, T_cam_obj, lo, hi) -> tuple[int, int, int, int]:
