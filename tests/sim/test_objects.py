@@ -11,8 +11,10 @@ import pybullet
 import pytest
 import trimesh
 
+from lifelong_manip.cache import cached_entry
 from lifelong_manip.sim.objects import (
     BUILTIN_OBJECTS,
+    ObjectAsset,
     builtin_object,
     create_object_body,
     get_object_pose,
@@ -20,7 +22,6 @@ from lifelong_manip.sim.objects import (
     load_user_object,
     set_object_pose,
 )
-from lifelong_manip.cache import cached_entry
 from lifelong_manip.sim.objects.obj_io import write_mtl, write_obj
 from lifelong_manip.sim.objects.shapes import BOX_FACE_AXES, BOX_FACES, UVRect, box_surface
 from lifelong_manip.sim.objects.textures import box_atlas, box_texture
@@ -97,12 +98,52 @@ def test_builtin_geometry(name):
         box_inertia = asset.mass / 12 * np.array([y * y + z * z, x * x + z * z, x * x + y * y])
         np.testing.assert_allclose(asset.inertia_diagonal, box_inertia, rtol=1e-6)
     assert asset.mass == pytest.approx(EXPECTED_MASS[name], rel=0.1)
-    assert asset.symmetric is False and asset.source == "builtin"
+    assert asset.symmetric is True and asset.source == "builtin"
     assert asset.collision_paths and all(p.is_file() for p in asset.collision_paths)
     assert len(asset.resting_rotations) == (3 if name in BOTTLES else 6)
     np.testing.assert_allclose(asset.resting_rotations[0], np.eye(3))
     if name in BOTTLES:  # stands or lies on a broad (+-y) side, never on a narrow one
         assert np.all(np.abs(asset.resting_rotations[:, 2, 0]) < 1e-9)
+
+
+@pytest.mark.parametrize("name", BUILTIN_OBJECTS)
+def test_builtin_symmetries_map_the_shape_onto_itself(name):
+    from scipy.spatial import cKDTree
+
+    asset = builtin_object(name)
+    # Boxes: the half-turns about their three axes; bottles: the half-turn about z.
+    assert len(asset.symmetries) == (2 if name in BOTTLES else 4)
+    np.testing.assert_array_equal(asset.symmetries[0], np.eye(3))
+    assert not asset.symmetries.flags.writeable
+    surface = cKDTree(asset.mesh.sample(40000, seed=1))
+    points = asset.mesh.sample(500, seed=0)
+    for S in asset.symmetries:
+        assert surface.query(points @ S.T)[0].max() < 0.005
+    quarter = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    assert surface.query(points @ quarter.T)[0].max() > 0.01  # not a symmetry
+
+
+def test_asset_symmetries_are_checked():
+    base = builtin_object("sugar_box")
+    kwargs = dict(
+        name="x",
+        mesh=base.mesh,
+        visual_path=base.visual_path,
+        texture_path=None,
+        collision_paths=base.collision_paths,
+        mass=1.0,
+        resting_rotations=np.eye(3),
+    )
+    plain = ObjectAsset(**kwargs)
+    assert plain.symmetries.shape == (1, 3, 3) and plain.symmetric is False
+    half = np.diag([-1.0, -1.0, 1.0])
+    turned = ObjectAsset(**kwargs, symmetries=half)  # the identity is added first
+    np.testing.assert_array_equal(turned.symmetries, [np.eye(3), half])
+    assert turned.symmetric is True
+    with pytest.raises(ValueError, match="proper rotations"):
+        ObjectAsset(**kwargs, symmetries=np.diag([-1.0, 1.0, 1.0]))
+    with pytest.raises(ValueError, match=r"shape \(k, 3, 3\), got \(2, 3\)"):
+        ObjectAsset(**kwargs, symmetries=np.zeros((2, 3)))
 
 
 def test_builtin_is_cached_per_process():

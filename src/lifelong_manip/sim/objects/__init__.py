@@ -17,10 +17,10 @@ Examples
 >>> body = create_object_body(asset, asset.resting_pose(0, yaw=0.3, xy=(0.5, 0.0)), client)
 """
 
+from lifelong_manip.cache import CACHE_ENV_VAR, cache_dir
 from lifelong_manip.sim.objects.asset import ObjectAsset
 from lifelong_manip.sim.objects.builtin import BUILTIN_OBJECTS, builtin_object
 from lifelong_manip.sim.objects.bullet import create_object_body, get_object_pose, set_object_pose
-from lifelong_manip.cache import CACHE_ENV_VAR, cache_dir
 from lifelong_manip.sim.objects.catalog import load_objects
 from lifelong_manip.sim.objects.user import load_user_object
 

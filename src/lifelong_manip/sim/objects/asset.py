@@ -39,7 +39,8 @@ class ObjectAsset:
         object rests stably on a horizontal table; index 0 is the most natural one
         (upright for the built-ins). Read-only.
     symmetric : bool
-        Hint that the object has a rotational symmetry (pose ambiguity).
+        Hint that the object has a rotational symmetry (pose ambiguity); True when
+        ``symmetries`` holds more than the identity.
     source : str
         ``"builtin"`` or the folder a user object was loaded from.
     urdf_path : pathlib.Path or None
@@ -47,6 +48,12 @@ class ObjectAsset:
         frame; pybullet loads this file instead of building the body from the OBJ files.
     urdf_scaling : float
         ``globalScaling`` to pass to ``pybullet.loadURDF`` (0.001 for millimetre files).
+    symmetries : (k, 3, 3) float64 ndarray
+        The object's proper symmetries: rotations ``S`` of the object frame (about
+        its origin) that map its shape onto itself, so that ``T_world_obj @ S`` is
+        as right a pose as ``T_world_obj`` for a depth-based estimate; the identity
+        first. Default (None on input): the identity only. Pose success is scored
+        up to these (:func:`lifelong_manip.pose.metrics.pose_success`). Read-only.
     """
 
     name: str
@@ -60,6 +67,7 @@ class ObjectAsset:
     source: str = "builtin"
     urdf_path: Path | None = None
     urdf_scaling: float = 1.0
+    symmetries: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         rotations = np.array(self.resting_rotations, dtype=np.float64).reshape(-1, 3, 3)
@@ -72,6 +80,10 @@ class ObjectAsset:
             raise ValueError(f"{self.name}: mass must be positive, got {self.mass}")
         rotations.flags.writeable = False
         object.__setattr__(self, "resting_rotations", rotations)
+        symmetries = _check_symmetries(self.name, self.symmetries)
+        object.__setattr__(self, "symmetries", symmetries)
+        if len(symmetries) > 1:
+            object.__setattr__(self, "symmetric", True)
         object.__setattr__(self, "collision_paths", [Path(p) for p in self.collision_paths])
 
     @property
@@ -147,6 +159,24 @@ class ObjectAsset:
         return pose
 
 
+def _check_symmetries(name: str, symmetries: np.ndarray | None) -> np.ndarray:
+    """``(k, 3, 3)`` read-only proper rotations, the identity first (added if missing)."""
+    if symmetries is None:
+        out = np.eye(3)[None].copy()
+    else:
+        given = np.array(symmetries, dtype=np.float64)
+        out = given[None] if given.shape == (3, 3) else given
+        if out.ndim != 3 or out.shape[1:] != (3, 3) or len(out) == 0:
+            raise ValueError(f"{name}: symmetries must have shape (k, 3, 3), got {given.shape}")
+        orthonormal = np.allclose(out @ out.transpose(0, 2, 1), np.eye(3), atol=1e-6)
+        if not orthonormal or not np.allclose(np.linalg.det(out), 1.0, atol=1e-6):
+            raise ValueError(f"{name}: symmetries must be proper rotations (determinant +1)")
+        identity = np.all(np.abs(out - np.eye(3)) < 1e-9, axis=(1, 2))
+        out = np.concatenate([np.eye(3)[None], out[~identity]])
+    out.flags.writeable = False
+    return out
+
+
 def solid_mass_properties(mesh: trimesh.Trimesh, mass: float) -> tuple[np.ndarray, np.ndarray]:
     """Centre of mass and inertia about the frame origin of a solid of uniform density.
 
@@ -178,6 +208,12 @@ def rotation_x(angle: float) -> np.ndarray:
     """(3, 3) rotation about the x axis by ``angle`` radians."""
     c, s = np.cos(angle), np.sin(angle)
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rotation_z(angle: float) -> np.ndarray:
+    """(3, 3) rotation about the z axis by ``angle`` radians."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def rotation_y(angle: float) -> np.ndarray:

@@ -14,13 +14,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from lifelong_manip.sim.objects.asset import ObjectAsset, rotation_x, rotation_y
 from lifelong_manip.cache import (
     atomic_write_bytes,
     cache_dir,
     cached_entry,
     content_hash,
 )
+from lifelong_manip.sim.objects.asset import ObjectAsset, rotation_x, rotation_y, rotation_z
 from lifelong_manip.sim.objects.collision import convex_pieces
 from lifelong_manip.sim.objects.obj_io import write_mtl, write_obj
 from lifelong_manip.sim.objects.shapes import (
@@ -119,6 +119,13 @@ _BOX_RESTING = np.stack(
 )
 _BOTTLE_RESTING = np.stack([np.eye(3), rotation_x(np.pi / 2), rotation_x(-np.pi / 2)])
 
+# Proper symmetries of the shapes (the object frame is the box centre). A box maps
+# onto itself under the half-turns about its three axes; the bottles, whose sections
+# are centred rounded rectangles, under the half-turn about their axis (z). Their
+# prints differ between the two sides, which a depth-based estimate cannot see.
+_BOX_SYMMETRIES = np.stack([np.eye(3), rotation_x(np.pi), rotation_y(np.pi), rotation_z(np.pi)])
+_BOTTLE_SYMMETRIES = np.stack([np.eye(3), rotation_z(np.pi)])
+
 
 def builtin_object(name: str) -> ObjectAsset:
     """One of the built-in objects, built on first use and cached per process.
@@ -160,6 +167,7 @@ def _build(name: str, cache_root: str) -> ObjectAsset:
         corners = np.array(np.meshgrid(*[[-e / 2, e / 2] for e in extents])).reshape(3, -1).T
         pieces = [corners]
         rotations = _BOX_RESTING
+        symmetries = _BOX_SYMMETRIES
     else:
         atlas = bottle_atlas()
         sections = list(spec.sections)
@@ -176,6 +184,7 @@ def _build(name: str, cache_root: str) -> ObjectAsset:
 
         pieces = [p - centre for p in lofted_convex_pieces(sections)]
         rotations = _BOTTLE_RESTING
+        symmetries = _BOTTLE_SYMMETRIES
 
     key = content_hash(
         _GENERATOR_VERSION, name, surface.vertices, surface.faces, surface.uvs, surface.face_uvs
@@ -195,8 +204,9 @@ def _build(name: str, cache_root: str) -> ObjectAsset:
         collision_paths=convex_pieces(pieces),
         mass=spec.mass,
         resting_rotations=rotations,
-        symmetric=False,
+        symmetric=True,
         source="builtin",
+        symmetries=symmetries,
     )
 
 

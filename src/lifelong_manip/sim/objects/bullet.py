@@ -14,8 +14,8 @@ import logging
 
 import numpy as np
 import pybullet
-from scipy.spatial.transform import Rotation
 
+from lifelong_manip.geometry.se3 import transform_from_quaternion, transform_to_quaternion
 from lifelong_manip.sim.objects.asset import ObjectAsset
 
 logger = logging.getLogger(__name__)
@@ -27,17 +27,13 @@ SPINNING_FRICTION = 0.001  # m; resists spinning about the contact normal
 
 def _position_quaternion(pose: np.ndarray) -> tuple[list[float], list[float]]:
     """Split a (4, 4) pose into a position and a pybullet quaternion (x, y, z, w)."""
-    pose = np.asarray(pose, dtype=np.float64).reshape(4, 4)
-    quat = Rotation.from_matrix(pose[:3, :3]).as_quat()  # scalar last, like pybullet
-    return pose[:3, 3].tolist(), quat.tolist()
+    quat, position = transform_to_quaternion(np.asarray(pose, dtype=np.float64).reshape(4, 4))
+    return position.tolist(), quat.tolist()
 
 
 def _pose(position, quaternion) -> np.ndarray:
     """(4, 4) pose from a position and a pybullet quaternion (x, y, z, w)."""
-    pose = np.eye(4)
-    pose[:3, :3] = Rotation.from_quat(np.asarray(quaternion, dtype=np.float64)).as_matrix()
-    pose[:3, 3] = position
-    return pose
+    return transform_from_quaternion(np.asarray(quaternion, dtype=np.float64), position)
 
 
 def create_object_body(

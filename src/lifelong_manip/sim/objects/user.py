@@ -22,7 +22,6 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from lifelong_manip.sim.objects.asset import ObjectAsset, solid_mass_properties
 from lifelong_manip.cache import (
     atomic_write_bytes,
     atomic_write_text,
@@ -30,6 +29,7 @@ from lifelong_manip.cache import (
     content_hash,
     file_hash,
 )
+from lifelong_manip.sim.objects.asset import ObjectAsset, solid_mass_properties
 from lifelong_manip.sim.objects.collision import vhacd_pieces
 from lifelong_manip.sim.objects.obj_io import copy_obj_transformed, write_mtl, write_obj
 
@@ -52,6 +52,7 @@ def load_user_object(
     mass: float | None = None,
     density: float = DEFAULT_DENSITY,
     symmetric: bool = False,
+    symmetries: np.ndarray | None = None,
     max_resting_poses: int = 6,
     min_resting_probability: float = 0.02,
     decomposition_resolution: int = 100_000,
@@ -76,6 +77,10 @@ def load_user_object(
         kg/m^3, see ``mass``.
     symmetric : bool
         Symmetry hint stored in the asset.
+    symmetries : (k, 3, 3) float, optional
+        The object's proper symmetries, rotations about the object frame's origin
+        (the bounding-box centre) that map it onto itself; see
+        :attr:`ObjectAsset.symmetries`. Default: the identity only.
     max_resting_poses : int
         Keep at most this many resting rotations (the most probable ones).
     min_resting_probability : float
@@ -168,6 +173,7 @@ def load_user_object(
         mass=mass,
         resting_rotations=rotations,
         symmetric=symmetric,
+        symmetries=symmetries,
         source=str(folder.resolve()),
         urdf_path=entry / urdf if urdf else None,
         urdf_scaling=scale if urdf else 1.0,
