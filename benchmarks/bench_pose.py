@@ -33,8 +33,9 @@ a calibration does not render them again; the simulator's truth only scores.
   model) and ``reject_true_negative_real`` (every other object's mesh), over
   ``--real-poses`` poses each.
 - ``--calibrate``: choose the rejection thresholds (``min_explained``,
-  ``max_see_through``) on the frames of ``--seed`` from the tests of every
-  hypothesis checked, print them and the rates they give; report on another seed.
+  ``max_see_through`` and their ``_partial`` twins) on the built-ins' frames of
+  ``--seed`` from the tests of every hypothesis checked, print them and the rates
+  they give; report on another seed.
 - ``track_err_mm``, ``track_err_deg``, ``track_fps``: a scripted ``--track-frames``
   in-hand motion (lift, turn 180 degrees about z in front of the camera) of the
   cracker box, tracked from a model initialised from its first view and fused along
@@ -49,11 +50,13 @@ The last line is one JSON object with these keys.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import logging
 import os
 import subprocess
 import time
+import zlib
 from dataclasses import replace
 from pathlib import Path
 
@@ -254,28 +257,52 @@ def _checks(result):
     ]
 
 
-def _accepted(checks, cfg):
+def _accepted(checks, cfg, partial=False):
     """The index of the first check passing ``cfg``'s thresholds, or -1."""
+    need = cfg.min_explained_partial if partial else cfg.min_explained
+    limit = cfg.max_see_through_partial if partial else cfg.max_see_through
     for i, (ex, st, bf, bc, *_) in enumerate(checks):
-        if ex >= cfg.min_explained and st < cfg.max_see_through and bf < cfg.beta_free:
-            if bc < cfg.beta_collide:
-                return i
+        if ex >= need and st < limit and bf < cfg.beta_free and bc < cfg.beta_collide:
+            return i
     return -1
 
 
-def registration(assets, frames, partials, pf, rng, symmetric=True):
-    """Every right and wrong pairing on every frame: a list of trial records."""
+_THRESHOLDS = ("min_explained", "max_see_through", "min_explained_partial")
+_THRESHOLDS += ("max_see_through_partial", "beta_free", "beta_collide")
+
+
+def _search_key(cfg: ParticleFilterConfig) -> str:
+    """The config without the rejection thresholds: trials depend on it only."""
+    fields = {k: v for k, v in vars(cfg).items() if k not in _THRESHOLDS}
+    return hashlib.sha256(repr(sorted(fields.items())).encode()).hexdigest()[:12]
+
+
+def registration(assets, frames, partials, pf, seed, cache: Path, symmetric=True):
+    """Every right and wrong pairing on every frame: a list of trial records.
+
+    Each trial has its own seed (from the pairing), so a record can be cached
+    (under ``cache``, keyed by the search's config) and thresholds re-applied
+    without running the search again.
+    """
     models = {name: SplatModel.from_mesh(a.mesh) for name, a in assets.items()}
     samples = {name: a.mesh.sample(2000, seed=0) for name, a in assets.items()}
+    folder = cache / f"seed{seed}" / f"trials-{_search_key(pf.config)}"
+    folder.mkdir(parents=True, exist_ok=True)
     trials = []
     for name, asset in assets.items():
         sym = getattr(asset, "symmetries", None)
-        for frame, mask, table, truth in frames[name][1:]:
+        for index, (frame, mask, table, truth) in enumerate(frames[name][1:], start=1):
             for other in assets:
                 kinds = [("full", models[other])]
-                if other == name and partials is not None:
-                    kinds.append(("partial", partials[name][0]))
+                if partials is not None:
+                    kinds.append(("partial", partials[other][0]))
                 for kind, model in kinds:
+                    key = f"{name}-{index:03d}-{other}-{kind}"
+                    path = folder / f"{key}.json"
+                    if path.exists():
+                        trials.append(json.loads(path.read_text()))
+                        continue
+                    rng = np.random.default_rng([seed, zlib.crc32(key.encode())])
                     result = _trial(pf, model, frame, mask, table, rng)
                     rec = {
                         "object": name,
@@ -302,6 +329,7 @@ def registration(assets, frames, partials, pf, rng, symmetric=True):
                                     and add_s_distance(samples[name], T, truth) < 0.01
                                 )
                             )
+                    path.write_text(json.dumps(rec))
                     trials.append(rec)
     return trials
 
@@ -313,24 +341,21 @@ def _checked_poses(result):
 def rates(trials, cfg):
     """Acceptance, rejection and success rates of trial records under ``cfg``'s thresholds."""
     out = {}
-    groups = {
-        "tp_full": [t for t in trials if t["right"] and t["kind"] == "full"],
-        "tp_partial": [t for t in trials if t["right"] and t["kind"] == "partial"],
-        "tn": [t for t in trials if not t["right"]],
-    }
-    for key, group in groups.items():
-        picks = [_accepted(t["checks"], cfg) for t in group]
-        if key == "tn":
-            out["reject_true_negative"] = _mean([p < 0 for p in picks])
+    for kind, suffix in (("full", ""), ("partial", "_partial")):
+        right = [t for t in trials if t["right"] and t["kind"] == kind]
+        wrong = [t for t in trials if not t["right"] and t["kind"] == kind]
+        if not right:
             continue
+        picks = [_accepted(t["checks"], cfg, kind == "partial") for t in right]
         acc = [p >= 0 for p in picks]
-        ok = [p >= 0 and t["success"][p] for p, t in zip(picks, group, strict=True)]
-        ok_adds = [p >= 0 and t["success_adds"][p] for p, t in zip(picks, group, strict=True)]
-        suffix = "" if key == "tp_full" else "_partial"
+        ok = [p >= 0 and t["success"][p] for p, t in zip(picks, right, strict=True)]
+        ok_adds = [p >= 0 and t["success_adds"][p] for p, t in zip(picks, right, strict=True)]
         out[f"accept_true_positive{suffix}"] = _mean(acc)
         out[f"register_success{suffix}"] = _mean(ok)
         out[f"register_success_accepted{suffix}"] = _mean(ok) / max(_mean(acc), 1e-9)
         out[f"register_success_adds{suffix}"] = _mean(ok_adds)
+        rejected = [_accepted(t["checks"], cfg, kind == "partial") < 0 for t in wrong]
+        out[f"reject_true_negative{suffix}"] = _mean(rejected)
     return out
 
 
@@ -341,32 +366,34 @@ def _mean(values):
 def calibrate(trials, base: ParticleFilterConfig):
     """Thresholds that best separate right from wrong pairings on these trials.
 
-    Over a grid of ``(min_explained, max_see_through)`` the pair maximising the
-    smallest of (true negatives, full true positives, partial true positives) is
-    chosen; ties go to the larger margin of the neighbouring grid points.
+    For complete (mesh) models and for partial (TSDF) models separately, over a
+    grid of ``(min_explained, max_see_through)``, the pair maximising the smaller
+    of the true-negative and the true-positive rate is chosen; among ties, the
+    one in the middle of the plateau. Returns the tuned config and the plateau
+    sizes.
     """
-    best, table = None, []
-    for ex in np.arange(0.50, 0.96, 0.01):
-        for st in np.arange(0.05, 0.41, 0.01):
-            cfg = replace(
-                base, min_explained=round(float(ex), 2), max_see_through=round(float(st), 2)
-            )
-            r = rates(trials, cfg)
-            score = min(
-                r["reject_true_negative"],
-                r["accept_true_positive"],
-                r.get("accept_true_positive_partial", 1.0),
-            )
-            table.append((score, cfg.min_explained, cfg.max_see_through, r))
-    table.sort(key=lambda row: -row[0])
-    top = table[0][0]
-    candidates = [row for row in table if row[0] >= top - 1e-9]
-    # Among the best, the one in the middle of the plateau.
-    exs = np.array([row[1] for row in candidates])
-    sts = np.array([row[2] for row in candidates])
-    mid = np.argmin((exs - np.median(exs)) ** 2 + (sts - np.median(sts)) ** 2)
-    best = candidates[mid]
-    return best[1], best[2], best[3], len(candidates)
+    tuned, ties = base, {}
+    for kind, ex_name, st_name in (
+        ("full", "min_explained", "max_see_through"),
+        ("partial", "min_explained_partial", "max_see_through_partial"),
+    ):
+        group = [t for t in trials if t["kind"] == kind]
+        if not group:
+            continue
+        suffix = "" if kind == "full" else "_partial"
+        table = []
+        for ex in np.round(np.arange(0.50, 1.0, 0.01), 2):
+            for st in np.round(np.arange(0.02, 0.41, 0.01), 2):
+                cfg = replace(base, **{ex_name: float(ex), st_name: float(st)})
+                r = rates(group, cfg)
+                score = min(r[f"reject_true_negative{suffix}"], r[f"accept_true_positive{suffix}"])
+                table.append((score, float(ex), float(st)))
+        top = max(row[0] for row in table)
+        plateau = np.array([row[1:] for row in table if row[0] >= top - 1e-9])
+        mid = np.argmin(np.sum((plateau - np.median(plateau, axis=0)) ** 2, axis=1))
+        tuned = replace(tuned, **{ex_name: plateau[mid][0], st_name: plateau[mid][1]})
+        ties[kind] = len(plateau)
+    return tuned, ties
 
 
 # --------------------------------------------------------------------- tracking
@@ -458,12 +485,12 @@ def _ycb_assets(folder: Path):
     return assets, ""
 
 
-def run_registration(world, assets, n_poses, seed, cache, pf, rng, partial=True):
+def run_registration(world, assets, n_poses, seed, cache, pf, partial=True):
     frames = {name: object_frames(world, a, n_poses, seed, cache) for name, a in assets.items()}
     partials = None
     if partial:
         partials = {n: partial_model(frames[n], a, cache, seed) for n, a in assets.items()}
-    return frames, registration(assets, frames, partials, pf, rng)
+    return frames, registration(assets, frames, partials, pf, seed, cache)
 
 
 def main() -> None:
@@ -485,15 +512,13 @@ def main() -> None:
     out: dict = {}
     builtins = {name: builtin_object(name) for name in BUILTIN_OBJECTS}
     with SimWorld(with_robot=False) as world:
-        frames, trials = run_registration(
-            world, builtins, args.poses, args.seed, args.cache, pf, rng
-        )
+        frames, trials = run_registration(world, builtins, args.poses, args.seed, args.cache, pf)
         real_trials, real_reason = None, ""
         if not args.skip_real:
             ycb, real_reason = _ycb_assets(args.ycb)
             if ycb is not None:
                 _, real_trials = run_registration(
-                    world, ycb, args.real_poses, args.seed, args.cache, pf, rng, partial=False
+                    world, ycb, args.real_poses, args.seed, args.cache, pf, partial=False
                 )
         if not args.calibrate:
             out.update(speed(frames["cracker_box"], rng))
@@ -509,11 +534,11 @@ def main() -> None:
     cache_file = args.cache / f"trials-seed{args.seed}.json"
     cache_file.write_text(json.dumps({"builtin": trials, "real": real_trials}))
     if args.calibrate:
-        ex, st, r, n = calibrate(trials + (real_trials or []), cfg)
-        print(
-            f"calibrated on seed {args.seed}: min_explained {ex}, max_see_through {st} ({n} ties)"
-        )
-        tuned = replace(cfg, min_explained=ex, max_see_through=st)
+        tuned, ties = calibrate(trials, cfg)  # the built-ins only
+        names = ("min_explained", "max_see_through", "min_explained_partial")
+        names += ("max_see_through_partial",)
+        chosen = {n: getattr(tuned, n) for n in names}
+        print(f"calibrated on seed {args.seed}: {chosen} (plateau sizes {ties})")
         out.update(rates(trials, tuned))
         if real_trials:
             r = rates(real_trials, tuned)
@@ -521,7 +546,7 @@ def main() -> None:
                 accept_true_positive_real=r["accept_true_positive"],
                 reject_true_negative_real=r["reject_true_negative"],
             )
-        out.update(min_explained=ex, max_see_through=st, calibration_seed=args.seed)
+        out.update(chosen, calibration_seed=args.seed)
         print(json.dumps(out))
         return
     out.update(rates(trials, cfg))

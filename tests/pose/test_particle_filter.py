@@ -17,6 +17,7 @@ from lifelong_manip.sim.world import SimWorld
 from lifelong_manip.tsdf.scene import SceneTSDF
 
 FAST = ParticleFilterConfig(n_particles=300, n_iterations=30)
+ONCE = ParticleFilterConfig(n_particles=300, n_iterations=30, n_restarts=0)
 
 
 @pytest.fixture(scope="module")
@@ -77,6 +78,41 @@ def test_rejection_fires_in_free_space_and_under_the_table(scene):
     assert below > pf.config.beta_collide
 
 
+@pytest.mark.parametrize("wrong", ["mustard_bottle", "cracker_box"])
+def test_a_wrong_model_is_rejected_and_the_right_one_accepted(scene, wrong):
+    frame, mask, table, model, truth = scene
+    from lifelong_manip.sim.objects import builtin_object
+
+    right = ParticleFilter(FAST).estimate(model, frame, mask, table, np.random.default_rng(4))
+    assert right.accepted, right.reason
+    assert right.explained >= FAST.min_explained and right.see_through < FAST.max_see_through
+    # The smaller mustard bottle explains too little of the bleach bottle; the larger
+    # cracker box, wherever it explains the pixels, stands in space the camera saw
+    # through. Without the rejection tests both would be accepted at their best fit.
+    pf = ParticleFilter(ONCE)
+    result = pf.estimate(builtin_object(wrong).mesh, frame, mask, table, np.random.default_rng(4))
+    assert not result.accepted and "failed the rejection tests" in result.reason
+    assert result.T_world_obj is None and len(result.checks) == FAST.n_verify
+    assert not any(c.passed for c in result.checks)
+    best = result.checks[0]
+    assert best.explained < FAST.min_explained or best.see_through >= FAST.max_see_through
+    assert best.weight > 0.5 * right.weight  # it does explain much of the object
+
+
+def test_checks_of_given_poses(scene):
+    frame, mask, table, model, truth = scene
+    pf = ParticleFilter(FAST)
+    T_cam = frame.camera.T_cam_world @ truth
+    lifted = T_cam.copy()
+    lifted[:3, 3] += frame.camera.T_cam_world[:3, :3] @ np.array([0.0, 0.0, 0.05])
+    at_truth, above = pf.check(model, np.stack([T_cam, lifted]), frame, mask, table)
+    assert at_truth.passed and at_truth.explained > 0.95 and at_truth.see_through < 0.05
+    # 5 cm up, the bottle stands in air the camera saw through and explains less.
+    assert not above.passed and above.see_through > 0.3 and above.explained < 0.9
+    with pytest.raises(ValueError, match="covers no pixel with valid depth"):
+        pf.check(model, T_cam, frame, np.zeros_like(mask), table)
+
+
 def test_wrong_model_is_not_a_good_fit(scene):
     frame, mask, table, _, _ = scene
     import trimesh
@@ -107,6 +143,10 @@ def test_bad_input_gives_reasons(scene):
         ParticleFilterConfig(n_restarts=-1)
     with pytest.raises(ValueError, match=r"restart_below must be in \(0, 1\]"):
         ParticleFilterConfig(restart_below=1.5)
+    with pytest.raises(ValueError, match=r"min_explained must be in \[0, 1\]"):
+        ParticleFilterConfig(min_explained=1.2)
+    with pytest.raises(ValueError, match="n_verify must be >= 1"):
+        ParticleFilterConfig(n_verify=0)
 
 
 def test_pose_metrics():

@@ -73,14 +73,19 @@ class ParticleFilterConfig:
         one) put to the rejection tests, best first; the first that passes them is
         the registration.
     min_explained : float
-        A hypothesis is rejected when its model explains fewer than this fraction
-        of the object's observed pixels (our addition to the paper's two tests; see
+        A hypothesis of a complete model (a mesh or a splat model) is rejected when
+        the model explains fewer than this fraction of the object's observed pixels
+        (our addition to the paper's two tests; see
         :class:`~lifelong_manip.pose.particle_filter.HypothesisCheck`). Calibrated
-        by ``benchmarks/bench_pose.py --calibrate`` on one seed.
+        with the next three by ``benchmarks/bench_pose.py --calibrate`` on one seed.
     max_see_through : float
-        A hypothesis is rejected when at least this fraction of its model's
-        rendered pixels lie in front of what the camera saw there (our addition;
-        calibrated with ``min_explained``).
+        A hypothesis of a complete model is rejected when at least this fraction
+        of its rendered pixels lie in front of what the camera saw there (our
+        addition).
+    min_explained_partial, max_see_through_partial : float
+        The same for a TSDF model, which may be partial: its unseen space explains
+        observed points but cannot be rendered, and a model seen from one side
+        lands less exactly, so both limits are looser.
     unknown_tolerance : float
         For a TSDF model, an observed point within about this distance (m) of the
         model's unseen space counts as explained.
@@ -102,8 +107,10 @@ class ParticleFilterConfig:
     scene_voxel: float = 0.005
     free_margin: float = 0.01
     n_verify: int = 8
-    min_explained: float = 0.8
-    max_see_through: float = 0.15
+    min_explained: float = 0.95
+    max_see_through: float = 0.1
+    min_explained_partial: float = 0.75
+    max_see_through_partial: float = 0.25
     unknown_tolerance: float = 0.003
 
     def __post_init__(self) -> None:
@@ -121,12 +128,20 @@ class ParticleFilterConfig:
             raise ValueError(f"inlier_threshold must be positive, got {self.inlier_threshold}")
         if not 0.0 <= self.elite_fraction < 1.0:
             raise ValueError(f"elite_fraction must be in [0, 1), got {self.elite_fraction}")
-        for name in ("beta_free", "beta_collide", "restart_below", "max_see_through"):
+        for name in (
+            "beta_free",
+            "beta_collide",
+            "restart_below",
+            "max_see_through",
+            "max_see_through_partial",
+        ):
             value = getattr(self, name)
             if not 0.0 < value <= 1.0:
                 raise ValueError(f"{name} must be in (0, 1], got {value}")
-        if not 0.0 <= self.min_explained <= 1.0:
-            raise ValueError(f"min_explained must be in [0, 1], got {self.min_explained}")
+        for name in ("min_explained", "min_explained_partial"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {value}")
 
     def sigmas(self, iteration: int) -> tuple[float, float]:
         """Translation and rotation diffusion at ``iteration`` (0-based)."""

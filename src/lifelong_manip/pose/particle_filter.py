@@ -88,8 +88,9 @@ class HypothesisCheck:
     beta_collide : float
         The paper's test: fraction of the rendered points below the table.
     passed : bool
-        ``explained >= min_explained``, ``see_through < max_see_through``,
-        ``beta_free < beta1`` and ``beta_collide < beta2``.
+        ``explained >= min_explained``, ``see_through < max_see_through`` (the
+        ``_partial`` limits for a TSDF model), ``beta_free < beta1`` and
+        ``beta_collide < beta2``.
     """
 
     T_cam_obj: np.ndarray
@@ -301,6 +302,11 @@ class ParticleFilter:
             ],
             axis=1,
         )
+        if unknown is None:  # a complete model
+            min_explained, max_see_through = cfg.min_explained, cfg.max_see_through
+        else:
+            min_explained = cfg.min_explained_partial
+            max_see_through = cfg.max_see_through_partial
         checks = []
         for j, r in enumerate(rendered):
             both = (r > 0) & (obs > 0)
@@ -323,8 +329,8 @@ class ParticleFilter:
             b_free, b_collide = self._ratios(r, camera, roi, scene, table)
             weight = int(np.sum(inlier & obj)) if weights is None else int(weights[j])
             passed = (
-                explained >= cfg.min_explained
-                and see_through < cfg.max_see_through
+                explained >= min_explained
+                and see_through < max_see_through
                 and b_free < cfg.beta_free
                 and b_collide < cfg.beta_collide
             )
@@ -535,10 +541,13 @@ class ParticleFilter:
                     tuple(checks),
                 )
         best = checks[0]
+        partial = isinstance(model, TSDFVolume)
+        need = cfg.min_explained_partial if partial else cfg.min_explained
+        limit = cfg.max_see_through_partial if partial else cfg.max_see_through
         return reject(
             f"every hypothesis failed the rejection tests (best: explains {best.explained:.2f} "
-            f"of the object's pixels, need {cfg.min_explained}; {best.see_through:.2f} of its "
-            f"visible pixels seen through, limit {cfg.max_see_through}; {best.beta_free:.2f} "
+            f"of the object's pixels, need {need}; {best.see_through:.2f} of its "
+            f"visible pixels seen through, limit {limit}; {best.beta_free:.2f} "
             f"of its points in free space, {best.beta_collide:.2f} below the table, limits "
             f"{cfg.beta_free}, {cfg.beta_collide})",
             roi,
