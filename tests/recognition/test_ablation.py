@@ -4,7 +4,7 @@ import json
 import numpy as np
 
 from lifelong_manip.recognition import (
-    LabHistogramExtractor,
+    ColorShapeSizeExtractor,
     Recording,
     ablate,
     add_ablate_parser,
@@ -51,13 +51,13 @@ def test_recording_roundtrip_ablate_and_cli(tmp_path, capsys):
         labels=labels,
         object_names=("a", "b", "c"),
         task_index=np.arange(t),
-        extractor=LabHistogramExtractor().name,  # the stored features are used as they are
+        extractor=ColorShapeSizeExtractor().name,  # the stored features are used as they are
         query_features=q,
         view_features=v,
     )
     path = save_recording(tmp_path / "rec.npz", rec)
     back = load_recording(path)
-    assert back.object_names == ("a", "b", "c") and back.extractor == LabHistogramExtractor().name
+    assert back.object_names == ("a", "b", "c") and back.extractor == ColorShapeSizeExtractor().name
     np.testing.assert_array_equal(back.view_features, v)
     out = ablate(path, shuffles=3, ks=(1, 4), deltas=(0.05, 0.1), delta=0.1)
     assert out["precision"] == 1.0 and out["recall"] == 1.0

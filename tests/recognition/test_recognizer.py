@@ -4,7 +4,10 @@ import pytest
 from lifelong_manip.recognition import (
     COLOR_TEXTURE_DELTA,
     DEFAULT_DELTA,
+    LAB_HISTOGRAM_DELTA,
     RESNET_DELTA,
+    SHAPE_SIZE_DELTA,
+    ColorShapeSizeExtractor,
     ColorTextureExtractor,
     LabHistogramExtractor,
     ObjectFeatures,
@@ -187,8 +190,9 @@ def test_non_finite_inputs_rejected():
 
 
 def test_default_deltas():
-    assert default_delta(LabHistogramExtractor()) == DEFAULT_DELTA
+    assert default_delta(LabHistogramExtractor()) == LAB_HISTOGRAM_DELTA
     assert default_delta(ColorTextureExtractor()) == COLOR_TEXTURE_DELTA
+    assert default_delta(ColorShapeSizeExtractor()) == SHAPE_SIZE_DELTA == DEFAULT_DELTA
     assert default_delta(object()) == RESNET_DELTA
     assert Recognizer().delta == DEFAULT_DELTA
-    assert isinstance(Recognizer().extractor, LabHistogramExtractor)
+    assert isinstance(Recognizer().extractor, ColorShapeSizeExtractor)

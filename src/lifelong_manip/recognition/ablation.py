@@ -36,9 +36,10 @@ from pathlib import Path
 import numpy as np
 
 from .clustering import ObjectFeatures
-from .features import FeatureExtractor, LabHistogramExtractor
+from .features import FeatureExtractor
 from .recognizer import Recognizer, default_delta
 from .recording import Recording, load_recording
+from .shape_color import ColorShapeSizeExtractor
 
 __all__ = [
     "SequenceScore",
@@ -203,7 +204,7 @@ def score_grid(
 
 
 def calibrate_delta(
-    rec: Recording,
+    rec: Recording | Sequence[Recording],
     deltas: Sequence[float] | None = None,
     min_precision: float = 0.98,
     k: int = 64,
@@ -211,13 +212,18 @@ def calibrate_delta(
     seed: int = 0,
     criterion: str = "precision",
 ) -> tuple[float, list[dict]]:
-    """Choose delta on a calibration recording.
+    """Choose delta on one calibration recording or several.
 
     ``criterion="precision"``: the delta of largest mean recall with mean
-    precision >= ``min_precision`` (ties: the middle of the plateau).
+    precision >= ``min_precision`` (ties: the middle of the plateau). With
+    several recordings (e.g. simulated objects and real ones), every one must
+    reach ``min_precision`` and the recall is the mean of their mean recalls;
+    the rows' ``precision`` is then the lowest of the recordings' and
+    ``per_recording`` holds each one's row.
     ``criterion="f1"``: the delta of largest ``2 P R / (P + R)`` of the mean
     precision P and recall R. ``deltas`` default: 0.050 .. 0.120 by 0.005 (the
     range that matters for :class:`~.features.LabHistogramExtractor`).
+    ``rec`` must hold features (see :meth:`~.recording.Recording.with_features`).
 
     Returns
     -------
@@ -235,7 +241,23 @@ def calibrate_delta(
         raise ValueError(f"criterion must be 'precision' or 'f1', got {criterion!r}")
     if deltas is None:
         deltas = np.round(np.arange(0.05, 0.1201, 0.005), 4)
-    rows = score_grid(rec, [k], deltas, shuffles, seed)
+    recs = [rec] if isinstance(rec, Recording) else list(rec)
+    if not recs:
+        raise ValueError("no calibration recording")
+    grids = [score_grid(r, [k], deltas, shuffles, seed) for r in recs]
+    if len(grids) == 1:
+        rows = grids[0]
+    else:
+        rows = [
+            {
+                "k": int(k),
+                "delta": float(cells[0]["delta"]),
+                "precision": min(c["precision"] for c in cells),
+                "recall": float(np.mean([c["recall"] for c in cells])),
+                "per_recording": list(cells),
+            }
+            for cells in zip(*grids, strict=True)
+        ]
     if criterion == "f1":
         f1 = [
             2 * r["precision"] * r["recall"] / max(r["precision"] + r["recall"], 1e-12)
@@ -274,7 +296,7 @@ def ablate(
         Thresholds of the grid (default: 0.5, 0.75, 1 and 1.5 times the
         default delta).
     extractor : FeatureExtractor, optional
-        Default :class:`~.features.LabHistogramExtractor`; features stored in
+        Default :class:`~.shape_color.ColorShapeSizeExtractor`; features stored in
         the recording are used when they come from the same extractor.
     k, delta : optional
         The default operating point (``delta`` default: the extractor's).
@@ -287,7 +309,7 @@ def ablate(
         ``precision``, ``recall`` (at ``k``, ``delta``), ``k``, ``delta``,
         ``shuffles``, ``n_tasks`` and ``table2`` (rows of :func:`score_grid`).
     """
-    extractor = extractor or LabHistogramExtractor()
+    extractor = extractor or ColorShapeSizeExtractor()
     delta = float(default_delta(extractor) if delta is None else delta)
     if deltas is None:
         deltas = [round(delta * f, 4) for f in (0.5, 0.75, 1.0, 1.5)]

@@ -13,7 +13,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-__all__ = ["crop_object", "object_pixels", "rotations"]
+__all__ = ["crop_object", "crop_scale", "object_pixels", "rotations"]
 
 
 def _check_rgb(rgb: np.ndarray, name: str = "rgb") -> np.ndarray:
@@ -87,6 +87,57 @@ def crop_object(rgb: np.ndarray, mask: np.ndarray, size: int = 128, pad: float =
     canvas[sy0 - top : sy1 - top, sx0 - left : sx1 - left] = patch
     interp = cv2.INTER_AREA if side > size else cv2.INTER_LINEAR
     return cv2.resize(canvas, (size, size), interpolation=interp)
+
+
+def crop_scale(
+    mask: np.ndarray, depth: np.ndarray, fx: float, size: int = 128, pad: float = 0.1
+) -> float:
+    """Metres per pixel of the crop :func:`crop_object` makes of ``mask`` (same ``size``, ``pad``).
+
+    What a robot knows from its depth camera: the crop's side in image pixels
+    times the median depth of the object's pixels over the focal length, per
+    crop pixel. It lets a descriptor use the object's metric size, which the
+    crop's normalisation to ``size`` pixels removes.
+
+    Parameters
+    ----------
+    mask : (H, W) bool
+        The object's pixels.
+    depth : (H, W) float32
+        Depth in metres along the optical axis, 0 or NaN = invalid.
+    fx : float
+        Focal length in pixels (``K[0, 0]``).
+    size, pad
+        As in :func:`crop_object`.
+
+    Returns
+    -------
+    float
+        Metres per crop pixel at the object's median depth.
+
+    Raises
+    ------
+    ValueError
+        If the shapes differ, the mask is empty, ``fx`` is not positive, or no
+        pixel of the mask has a valid depth.
+    """
+    mask = np.asarray(mask).astype(bool)
+    depth = np.asarray(depth, dtype=np.float32)
+    if mask.ndim != 2 or depth.shape != mask.shape:
+        raise ValueError(
+            f"mask and depth must both have shape (H, W), got {mask.shape} and {depth.shape}"
+        )
+    if not fx > 0:
+        raise ValueError(f"fx must be > 0, got {fx}")
+    ys, xs = np.nonzero(mask)
+    if len(ys) == 0:
+        raise ValueError("the object mask has no pixel: no scale")
+    z = depth[ys, xs]
+    z = z[np.isfinite(z) & (z > 0)]
+    if len(z) == 0:
+        raise ValueError("no pixel of the object mask has a valid depth: no scale")
+    side = int(np.ceil(max(ys.max() + 1 - ys.min(), xs.max() + 1 - xs.min()) * (1.0 + 2.0 * pad)))
+    return float(side * np.median(z) / fx / size)
 
 
 def rotations(crop: np.ndarray, n: int = 8) -> np.ndarray:

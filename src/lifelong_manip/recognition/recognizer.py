@@ -8,17 +8,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .crop import crop_object, rotations
+from .crop import crop_object, crop_scale, rotations
 from .features import (
     ColorTextureExtractor,
     FeatureExtractor,
     LabHistogramExtractor,
     l2_normalize,
 )
+from .shape_color import ColorShapeSizeExtractor
 
 __all__ = [
     "COLOR_TEXTURE_DELTA",
     "DEFAULT_DELTA",
+    "LAB_HISTOGRAM_DELTA",
+    "MIN_MASK_PIXELS",
+    "SHAPE_SIZE_DELTA",
     "RESNET_DELTA",
     "N_ROTATIONS",
     "RecognitionResult",
@@ -32,7 +36,7 @@ logger = logging.getLogger(__name__)
 N_ROTATIONS = 8
 #: The paper's threshold on the cosine distance of ResNet50 (ImageNet) features.
 RESNET_DELTA = 0.15
-#: Threshold for the default :class:`~.features.LabHistogramExtractor` features.
+#: Threshold for :class:`~.features.LabHistogramExtractor` features (the previous default).
 #: Calibrated with :func:`~.ablation.calibrate_delta` (``criterion="precision"``:
 #: the delta of largest mean recall whose mean precision is >= 0.98; K = 64,
 #: 30 shuffles, deltas 0.050 .. 0.120 by 0.005) on a recording of the paper's
@@ -43,17 +47,36 @@ RESNET_DELTA = 0.15
 #: record, or a bleach bottle query to the sugar box's: blue and white
 #: prints, which then merge).
 #: ``benchmarks/bench_recognition.py --calibrate`` reruns it.
-DEFAULT_DELTA = 0.08
+LAB_HISTOGRAM_DELTA = 0.08
+#: Threshold for the default :class:`~.shape_color.ColorShapeSizeExtractor` features
+#: (its default parameters). Calibrated with :func:`~.ablation.calibrate_delta`
+#: (``criterion="precision"``: the delta of largest mean recall whose mean precision
+#: is >= 0.98 on every calibration recording; K = 64, 30 shuffles, deltas 0.01 ..
+#: 0.20 by 0.01) on two recordings: the built-in objects' 55 tasks of seed 1000 and
+#: the calibrating half of the real objects of ``../shared/ycb-dev`` (by sorted
+#: name, even positions; 3 tasks each, seed 0), not on the objects or the seed the
+#: benchmark reports. ``benchmarks/bench_recognition.py --objects DIR --calibrate``
+#: reruns it.
+SHAPE_SIZE_DELTA = 0.06
+#: Threshold of the default extractor.
+DEFAULT_DELTA = SHAPE_SIZE_DELTA
 #: Threshold of the earlier :class:`~.features.ColorTextureExtractor`
 #: (calibrated on a recording whose crops had texture mix-ups, see
 #: :mod:`lifelong_manip.experiments.recognition`).
 COLOR_TEXTURE_DELTA = 0.03
 
 
+#: Fewest pixels an object mask must have to be recognised (a smaller blob, cropped and
+#: resized to the crop's side, holds nothing to recognise).
+MIN_MASK_PIXELS = 50
+
+
 def default_delta(extractor: FeatureExtractor) -> float:
     """The calibrated novelty threshold for an extractor (the paper's 0.15 for ResNet50)."""
+    if isinstance(extractor, ColorShapeSizeExtractor):
+        return SHAPE_SIZE_DELTA
     if isinstance(extractor, LabHistogramExtractor):
-        return DEFAULT_DELTA
+        return LAB_HISTOGRAM_DELTA
     if isinstance(extractor, ColorTextureExtractor):
         return COLOR_TEXTURE_DELTA
     return RESNET_DELTA
@@ -101,13 +124,14 @@ class Recognizer:
     ``(R, m)`` similarities in cache), the maximum over the R rotations per
     centre, then the maximum per object with one ``np.maximum.reduceat`` over
     the contiguous rows; no Python loop over objects. Its cost is reading the
-    ``M x D x 4`` bytes of centres once (10,000 objects x 64 centres x D = 75,
-    the default extractor's, is 183 MB, tens of ms).
+    ``M x D x 4`` bytes of centres once (10,000 objects x 64 centres x D
+    floats), so it grows with the extractor's dimension D.
 
     Parameters
     ----------
     extractor : FeatureExtractor, optional
-        Default :class:`~.features.LabHistogramExtractor`.
+        Default :class:`~.shape_color.ColorShapeSizeExtractor` (which needs
+        the depth image at :meth:`query`).
     delta : float, optional
         Novelty threshold on the cosine distance; default
         :func:`default_delta` of the extractor.
@@ -128,7 +152,7 @@ class Recognizer:
         k: int = 64,
         crop_size: int | None = None,
     ) -> None:
-        self.extractor = extractor if extractor is not None else LabHistogramExtractor()
+        self.extractor = extractor if extractor is not None else ColorShapeSizeExtractor()
         self.delta = float(default_delta(self.extractor) if delta is None else delta)
         if not self.delta > 0:
             raise ValueError(f"delta must be > 0, got {self.delta}")
@@ -333,16 +357,82 @@ class Recognizer:
         )
         return RecognitionResult(found, dist, rot, second, nearest)
 
-    def query_crop(self, crop: np.ndarray) -> RecognitionResult:
-        """Recognise from an object crop ``(S, S, 3) uint8`` (8 rotations, extraction)."""
-        return self.query_features(self.extractor.extract(rotations(crop, N_ROTATIONS)))
+    @property
+    def descriptor(self) -> str:
+        """Name of the extractor (what an :class:`~lifelong_manip.memory.ObjectMemory` records)."""
+        return str(self.extractor.name)
 
-    def query(self, rgb: np.ndarray, mask: np.ndarray) -> RecognitionResult:
-        """Recognise the object in ``rgb (H, W, 3) uint8`` under ``mask (H, W) bool``.
+    def features_of(self, crops: np.ndarray, scales: np.ndarray | None = None) -> np.ndarray:
+        """Features ``(N, D) float32`` of crops ``(N, S, S, 3) uint8`` (``scales (N,)`` if needed).
 
         Raises
         ------
         ValueError
-            If the mask is empty, the crop all black, or the shapes are wrong.
+            If the extractor needs the crops' scales and none are given, or a
+            crop is empty or too small (see the extractor).
         """
-        return self.query_crop(crop_object(rgb, mask, size=self.crop_size))
+        if getattr(self.extractor, "needs_scale", False):
+            if scales is None:
+                raise ValueError(
+                    f"descriptor {self.descriptor} needs the crops' scales (metres per pixel, "
+                    "from the depth image: see crop_scale), got none"
+                )
+            return self.extractor.extract(crops, scales)
+        return self.extractor.extract(crops)
+
+    def query_crop(self, crop: np.ndarray, scale: float | None = None) -> RecognitionResult:
+        """Recognise from an object crop ``(S, S, 3) uint8`` (8 rotations, extraction).
+
+        ``scale`` (metres per crop pixel, :func:`~.crop.crop_scale`) is
+        required by extractors that use the object's size.
+        """
+        views = rotations(crop, N_ROTATIONS)
+        scales = None if scale is None else np.full(N_ROTATIONS, float(scale))
+        return self.query_features(self.features_of(views, scales))
+
+    def query(
+        self,
+        rgb: np.ndarray,
+        mask: np.ndarray,
+        depth: np.ndarray | None = None,
+        fx: float | None = None,
+    ) -> RecognitionResult:
+        """Recognise the object in ``rgb (H, W, 3) uint8`` under ``mask (H, W) bool``.
+
+        Parameters
+        ----------
+        rgb : (H, W, 3) uint8
+            Colour image.
+        mask : (H, W) bool
+            The object's pixels (the depth segmentation's).
+        depth : (H, W) float32, optional
+            Depth in metres (0 = invalid); with ``fx``, required by extractors
+            that use the object's metric size.
+        fx : float, optional
+            Focal length in pixels.
+
+        Raises
+        ------
+        ValueError
+            If the mask is empty or has fewer than :data:`MIN_MASK_PIXELS`
+            pixels, the crop is all black, the shapes are wrong, or the
+            extractor needs depth and ``depth`` / ``fx`` are missing.
+        """
+        m = np.asarray(mask)
+        count = int(np.count_nonzero(m)) if m.ndim == 2 else -1
+        if 0 < count < MIN_MASK_PIXELS:
+            raise ValueError(
+                f"the object mask has {count} pixels, expected at least {MIN_MASK_PIXELS}: "
+                "too small to recognise"
+            )
+        crop = crop_object(rgb, mask, size=self.crop_size)
+        scale = None
+        if getattr(self.extractor, "needs_scale", False):
+            if depth is None or fx is None:
+                raise ValueError(
+                    f"descriptor {self.descriptor} uses the object's metric size: pass the "
+                    "depth image and the focal length fx, got "
+                    f"depth={'given' if depth is not None else None}, fx={fx}"
+                )
+            scale = crop_scale(mask, depth, fx, size=self.crop_size)
+        return self.query_crop(crop, scale)
