@@ -39,7 +39,8 @@ features are cached as recording ``.npz`` files (layout in
   of seed + 1000 and, with ``--objects``, the calibrating half); how the shipped
   delta was chosen.
 - ``--compare``: candidate descriptors side by side, each with its own delta
-  calibrated the same way, scored on the reporting half and the built-ins.
+  calibrated the same way (deltas 0.02 .. 0.16 by 0.02, ``--compare-shuffles``
+  orders), scored on the reporting half and the built-ins.
 
 The last line is one JSON object with these keys.
 """
@@ -72,7 +73,8 @@ from lifelong_manip.recognition import (
     score_grid,
 )
 
-CAL_DELTAS = np.round(np.arange(0.01, 0.2001, 0.01), 4)
+CAL_DELTAS = np.round(np.arange(0.02, 0.1201, 0.01), 4)
+COMPARE_DELTAS = np.round(np.arange(0.02, 0.1601, 0.02), 4)
 
 
 def _rss_mb() -> float:
@@ -147,6 +149,57 @@ def speed(
     return curve, mem, rss, rec
 
 
+def keypoint_matching(rec, kind: str = "sift", ratio: float = 0.75) -> dict:
+    """Direct keypoint matching (Lowe's ratio test) as a nearest-neighbour recogniser.
+
+    Leave-one-task-out over the recording: a task's query crop is matched with
+    every view crop of every other task; the object with the most ratio-test
+    matches in one view is the answer. Returns the median number of keypoints
+    per query crop, ms per crop (detection and description) and the rank-1
+    accuracy (no novelty threshold: an upper bound on what a threshold keeps).
+    """
+    import cv2
+
+    if kind == "sift":
+        det, norm = cv2.SIFT_create(), cv2.NORM_L2
+    else:
+        det, norm = cv2.ORB_create(nfeatures=200, edgeThreshold=8, patchSize=15), cv2.NORM_HAMMING
+
+    def describe(img):
+        grey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+        mask = (img > 0).any(-1).astype(np.uint8) * 255
+        return det.detectAndCompute(grey, mask)
+
+    t = time.perf_counter()
+    queries = [describe(c) for c in rec.query_crops]
+    views = [[describe(c)[1] for c in vs] for vs in rec.view_crops]
+    n_crops = rec.query_crops.shape[0] * (1 + rec.view_crops.shape[1])
+    ms = 1000 * (time.perf_counter() - t) / n_crops
+    matcher = cv2.BFMatcher(norm)
+
+    def good(a, b) -> int:
+        if a is None or b is None or len(a) < 2 or len(b) < 2:
+            return 0
+        pairs = matcher.knnMatch(a, b, k=2)
+        return sum(1 for p in pairs if len(p) == 2 and p[0].distance < ratio * p[1].distance)
+
+    right = 0
+    for i, (_, d) in enumerate(queries):
+        best: dict[int, int] = {}
+        for j in range(rec.n_tasks):
+            if j != i:
+                g = max(good(d, v) for v in views[j])
+                best[int(rec.labels[j])] = max(best.get(int(rec.labels[j]), 0), g)
+        winner = max(best, key=best.get)
+        right += winner == int(rec.labels[i]) and best[winner] > 0
+    return {
+        "descriptor": f"{kind} direct matching, ratio {ratio}",
+        "keypoints_median": float(np.median([len(k) for k, _ in queries])),
+        "extract_ms": ms,
+        "rank1": right / rec.n_tasks,
+    }
+
+
 def candidates() -> dict:
     return {
         "lab_hist (previous default)": LabHistogramExtractor(),
@@ -155,7 +208,13 @@ def candidates() -> dict:
         "colour + size": ColorShapeSizeExtractor(weights=(1.0, 0.0, 1.0, 0.0)),
         "colour + silhouette + size (default)": ColorShapeSizeExtractor(),
         "colour + silhouette + size + LBP": ColorShapeSizeExtractor(
-            weights=(*ColorShapeSizeExtractor().weights[:3], 0.5)
+            weights=(*ColorShapeSizeExtractor().weights[:3], 0.4)
+        ),
+        "colour + silhouette + size, soft bins": ColorShapeSizeExtractor(
+            silhouette=("elongation", "solidity", "circularity", "rectangularity"),
+            extents=("sqrt_area", "length", "width"),
+            shape_scales=None,
+            size_scales=None,
         ),
     }
 
@@ -170,6 +229,7 @@ def main() -> None:
     ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "lm_recognition")
     ap.add_argument("--calibrate", action="store_true")
     ap.add_argument("--compare", action="store_true")
+    ap.add_argument("--compare-shuffles", type=int, default=10)
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     cpu = cpu_model()
@@ -267,8 +327,8 @@ def main() -> None:
             try:
                 d, _ = calibrate_delta(
                     [r.with_features(cand) for r in cal_recs],
-                    deltas=CAL_DELTAS,
-                    shuffles=args.shuffles,
+                    deltas=COMPARE_DELTAS,
+                    shuffles=args.compare_shuffles,
                 )
             except ValueError:
                 d = None
@@ -278,11 +338,13 @@ def main() -> None:
             ms = 1000 * (time.perf_counter() - t) / len(crops)
             row = {"descriptor": label, "dim": int(cand.dim), "delta": d, "extract_ms": ms}
             if d is not None:
-                b = score_grid(rec.with_features(cand), [64], [d], args.shuffles, args.seed)[0]
+                b = score_grid(
+                    rec.with_features(cand), [64], [d], args.compare_shuffles, args.seed
+                )[0]
                 row.update(precision=b["precision"], recall=b["recall"])
                 if real_rep is not None:
                     r = score_grid(
-                        real_rep.with_features(cand), [64], [d], args.shuffles, args.seed
+                        real_rep.with_features(cand), [64], [d], args.compare_shuffles, args.seed
                     )[0]
                     row.update(real_precision=r["precision"], real_recall=r["recall"])
             compare.append(row)
@@ -295,6 +357,24 @@ def main() -> None:
                 f"{pr('precision', 'recall'):>13s} {pr('real_precision', 'real_recall'):>13s}"
             )
         result["compare"] = compare
+        if real_rep is not None:
+            both = [raw_real.select_objects(cal_names), raw_real.select_objects(rep_names)]
+            print(
+                "\nkeypoint matching, leave-one-task-out rank-1 over each half of the real objects"
+            )
+            for kind in ("sift", "orb"):
+                rows = [keypoint_matching(r, kind) for r in both]
+                row = {
+                    "descriptor": rows[0]["descriptor"],
+                    "keypoints_median": float(np.median([r["keypoints_median"] for r in rows])),
+                    "extract_ms": float(np.mean([r["extract_ms"] for r in rows])),
+                    "rank1": float(np.mean([r["rank1"] for r in rows])),
+                }
+                print(
+                    f"  {row['descriptor']:32s} keypoints/crop {row['keypoints_median']:5.0f}  "
+                    f"{row['extract_ms']:6.2f} ms/crop  rank-1 {row['rank1']:.3f}"
+                )
+                result.setdefault("keypoints", []).append(row)
 
     curve, mem, rss, big = speed(ex.dim, np.random.default_rng(args.seed), delta)
     print("\nquery speed (8 rotations, extraction excluded), 64 centres per object:")

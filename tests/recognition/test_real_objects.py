@@ -38,7 +38,7 @@ def recording():
         replace(orange, index=2, face=1, yaw=orange.yaw + 2.0),
         replace(drawn["065-a_cups"], index=3),  # never remembered
     ]
-    return render_recording(1, views=4, tasks=tasks, assets=assets, other_face_fraction=0.0)
+    return render_recording(1, views=3, tasks=tasks, assets=assets, other_face_fraction=0.0)
 
 
 def test_real_object_from_another_side_and_novel_real_object(recording):

@@ -1,7 +1,8 @@
-"""Feature extractors: the protocol, the default weight-free Lab chroma histogram, and more.
+"""Feature extractors: the protocol, the weight-free Lab chroma histogram, and more.
 
-:class:`LabHistogramExtractor` is the default; :class:`ColorTextureExtractor` is the
-earlier colour-texture descriptor, kept for comparison.
+:class:`LabHistogramExtractor` was the default and is the colour block of the
+default :class:`~.shape_color.ColorShapeSizeExtractor`; :class:`ColorTextureExtractor`
+is the earlier colour-texture descriptor, kept for comparison.
 """
 
 from __future__ import annotations
@@ -271,7 +272,7 @@ def _lab_lut(l_bins: int, ab_bins: int, ab_lo: int, ab_hi: int) -> tuple[np.ndar
 
 
 class LabHistogramExtractor:
-    """Default weight-free instance descriptor: a CIELab chroma histogram of the object.
+    """Weight-free instance descriptor: a CIELab chroma histogram of the object.
 
     What it is: the object's pixels (those not black in the crop of
     :func:`~.crop.crop_object`; the one-pixel rim, mixed with the black
@@ -350,8 +351,12 @@ class LabHistogramExtractor:
 
     Notes
     -----
-    Its novelty threshold is :data:`~.recognizer.DEFAULT_DELTA`, calibrated on
-    a different recording than the benchmark's (see there).
+    Its novelty threshold is :data:`~.recognizer.LAB_HISTOGRAM_DELTA`,
+    calibrated on a different recording than the benchmark's (see there). On
+    real scanned objects, whose colours repeat across objects (an orange and
+    orange cups, an apple and a red bowl), it confuses objects: the default
+    :class:`~.shape_color.ColorShapeSizeExtractor` adds the silhouette and
+    the metric size to it.
     """
 
     def __init__(

@@ -6,14 +6,16 @@ cosine distances (weights squared, normalised):
 
 1. **colour**: the chroma histogram of :class:`~.features.LabHistogramExtractor`
    (which colours the object has);
-2. **silhouette**: four rotation-invariant measures of the object's mask in
-   the crop (elongation, solidity, circularity of its convex hull and
-   rectangularity), each encoded as a soft one-hot vector over ``[0, 1]``
-   (so that the dot product of two encodings is a Gaussian of the measures'
-   difference);
-3. **size** (when the crops' scales are given, see :func:`~.crop.crop_scale`):
-   the logarithms of the object's metric square root of area, length and
-   width in the view, soft-encoded the same way;
+2. **silhouette**: rotation-invariant measures of the object's mask in the
+   crop (by default elongation, solidity and the circularity of its convex
+   hull; rectangularity can be added), each encoded by cosines and sines of
+   the measure at a few length scales (:func:`_fourier`: the dot product of
+   two encodings falls like a Gaussian of the measures' difference) or, with
+   ``shape_scales=None``, as a soft one-hot vector over ``[0, 1]``;
+3. **size** (from the crops' scales, see :func:`~.crop.crop_scale`, which
+   come from the depth image): the logarithm of the object's metric square
+   root of area in the view (length and width can be added), encoded the
+   same way;
 4. **texture** (weight 0 by default): rotation-invariant uniform LBP
    histograms of the grey image inside the object.
 
@@ -21,6 +23,17 @@ All blocks are invariant to the in-plane rotation of the crop, so the
 protocol's 8 rotations cost extraction time but do not change what is
 recognised; they are kept for the protocol's sake and for extractors that do
 depend on the rotation.
+
+Why these blocks: real objects share colours (an orange and orange stacking
+cups, an apple and a red bowl, a lemon, a banana and a tennis ball), and what
+tells them apart without learned weights is their outline and their size,
+which a robot knows from its depth camera. Keypoints (SIFT, ORB) are few on
+crops of small, smooth fruit and toys at the camera's distance and match
+poorly across viewpoints, and a bag of visual words would need a vocabulary
+learned offline and shipped; the blocks here need no data. The silhouette and the size change
+with the resting face (a box lying flat or on its side), so they are weighted
+below the colour. The candidates' figures are printed by
+``benchmarks/bench_recognition.py --objects DIR --compare``.
 """
 
 from __future__ import annotations
@@ -48,6 +61,18 @@ def _soft(values: np.ndarray, lo: float, hi: float, bins: int, sigma: float) -> 
     centres = np.linspace(lo, hi, bins)
     e = np.exp(-0.5 * ((np.asarray(values, np.float64)[:, None] - centres) / sigma) ** 2)
     return e / np.maximum(np.linalg.norm(e, axis=1, keepdims=True), 1e-12)
+
+
+def _fourier(values: np.ndarray, scales: tuple[float, ...]) -> np.ndarray:
+    """Unit encodings ``(n, 2 len(scales))`` of ``values (n,)``: ``cos`` and ``sin`` of ``x / s``.
+
+    The dot product of the encodings of ``x`` and ``y`` is the mean over the
+    scales ``s`` of ``cos((x - y) / s)``: 1 for equal values, falling like a
+    Gaussian of width ``s`` for small differences; the larger scales keep it
+    low for large differences, where a single cosine would come back up.
+    """
+    x = np.asarray(values, np.float64)[:, None] / np.asarray(scales, np.float64)
+    return np.concatenate([np.cos(x), np.sin(x)], axis=1) / np.sqrt(len(scales))
 
 
 def silhouette_measures(fg: np.ndarray) -> np.ndarray:
@@ -119,6 +144,10 @@ class ColorShapeSizeExtractor:
     size_bins, size_sigma : int, float
         Soft bins of each log extent and their width (in natural log units:
         0.2 is about 20 %).
+    shape_scales, size_scales : tuple of float, optional
+        When given, the measures (resp. log extents) are encoded by cosines and
+        sines at these length scales instead of soft bins (2 dimensions per
+        scale instead of ``shape_bins`` / ``size_bins``; see :func:`_fourier`).
     input_size : int
         Side of the crops it is made for.
     needs_scale : bool
@@ -128,12 +157,13 @@ class ColorShapeSizeExtractor:
     Notes
     -----
     Its novelty threshold is :data:`~.recognizer.SHAPE_SIZE_DELTA` for the
-    default parameters (calibrated, see there).
+    default parameters (calibrated, see there). The default feature has
+    D = 91 (colour 75, silhouette 12, size 4).
     """
 
     def __init__(
         self,
-        weights: tuple[float, float, float, float] = (1.0, 0.6, 0.6, 0.0),
+        weights: tuple[float, float, float, float] = (1.0, 0.4, 0.6, 0.0),
         color: LabHistogramExtractor | None = None,
         shape_bins: int = 10,
         shape_sigma: float = 0.07,
@@ -141,8 +171,10 @@ class ColorShapeSizeExtractor:
         size_bins: int = 24,
         size_sigma: float = 0.2,
         input_size: int = 128,
-        silhouette: tuple[str, ...] = SILHOUETTE_MEASURES,
-        extents: tuple[str, ...] = EXTENTS,
+        silhouette: tuple[str, ...] = ("elongation", "solidity", "circularity"),
+        extents: tuple[str, ...] = ("sqrt_area",),
+        shape_scales: tuple[float, ...] | None = (0.08, 0.3),
+        size_scales: tuple[float, ...] | None = (0.2, 1.0),
     ) -> None:
         self.weights = np.asarray(weights, dtype=np.float64)
         if self.weights.shape != (4,) or np.any(self.weights < 0) or not self.weights.any():
@@ -166,21 +198,37 @@ class ColorShapeSizeExtractor:
                 f"silhouette must name some of {SILHOUETTE_MEASURES} and extents some of "
                 f"{EXTENTS}, got {silhouette} and {extents}"
             )
+        for scales in (shape_scales, size_scales):
+            if scales is not None and (not scales or any(not x > 0 for x in scales)):
+                raise ValueError(f"scales must be positive numbers, got {scales}")
+        self.shape_scales = None if shape_scales is None else tuple(map(float, shape_scales))
+        self.size_scales = None if size_scales is None else tuple(map(float, size_scales))
         self._measures = [SILHOUETTE_MEASURES.index(m) for m in silhouette]
         self._extents = [EXTENTS.index(e) for e in extents]
         self.needs_scale = bool(self.weights[2] > 0)
         w = ",".join(f"{x:g}" for x in self.weights)
         sil = "".join(m[0] for m in silhouette)
         ext = "".join(e[0] for e in extents)
+        if self.shape_scales is None:
+            shape_code = f"{self.shape_bins}x{self.shape_sigma:g}"
+            shape_dim = self.shape_bins
+        else:
+            shape_code = "f" + ",".join(f"{x:g}" for x in self.shape_scales)
+            shape_dim = 2 * len(self.shape_scales)
+        if self.size_scales is None:
+            lo, hi = self.size_range
+            size_code = f"{lo:g}-{hi:g}x{self.size_bins}x{self.size_sigma:g}"
+            size_dim = self.size_bins
+        else:
+            size_code = "f" + ",".join(f"{x:g}" for x in self.size_scales)
+            size_dim = 2 * len(self.size_scales)
         self.name = (
-            f"color_shape_size_v1_w{w}_{self.color.name}_s{sil}{self.shape_bins}x"
-            f"{self.shape_sigma:g}_z{ext}{self.size_range[0]:g}-{self.size_range[1]:g}x"
-            f"{self.size_bins}x{self.size_sigma:g}"
+            f"color_shape_size_v1_w{w}_{self.color.name}_s{sil}{shape_code}_z{ext}{size_code}"
         )
         self._dims = (
             self.color.dim,
-            len(self._measures) * self.shape_bins,
-            len(self._extents) * self.size_bins,
+            len(self._measures) * shape_dim,
+            len(self._extents) * size_dim,
             20,
         )
 
@@ -227,7 +275,12 @@ class ColorShapeSizeExtractor:
         shape = np.stack([silhouette_measures(fg) for fg in fgs])
         sb, ss = self.shape_bins, self.shape_sigma
         shape_block = np.concatenate(
-            [_soft(shape[:, j], 0.0, 1.0, sb, ss) for j in self._measures],
+            [
+                _soft(shape[:, j], 0.0, 1.0, sb, ss)
+                if self.shape_scales is None
+                else _fourier(shape[:, j], self.shape_scales)
+                for j in self._measures
+            ],
             axis=1,
         ) / np.sqrt(len(self._measures))
         size_block = np.zeros((n, self._dims[2]))
@@ -237,7 +290,12 @@ class ColorShapeSizeExtractor:
             )
             lo, hi = np.log(self.size_range[0]), np.log(self.size_range[1])
             size_block = np.concatenate(
-                [_soft(ext[:, j], lo, hi, self.size_bins, self.size_sigma) for j in self._extents],
+                [
+                    _soft(ext[:, j], lo, hi, self.size_bins, self.size_sigma)
+                    if self.size_scales is None
+                    else _fourier(ext[:, j], self.size_scales)
+                    for j in self._extents
+                ],
                 axis=1,
             ) / np.sqrt(len(self._extents))
         texture = np.zeros((n, self._dims[3]))
