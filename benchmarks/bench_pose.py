@@ -21,7 +21,8 @@ a calibration does not render them again; the simulator's truth only scores.
   ``accept_true_positive_partial`` the same for a model fused from the torso
   camera's first view of another pose of the object (one side only);
   ``reject_true_negative`` the fraction of wrong pairings (each other object's
-  full model on the frame) that are rejected. ``register_success``: accepted full
+  full model on the frame) that are rejected, ``reject_true_negative_partial``
+  the same with the other objects' one-side models. ``register_success``: accepted full
   models within 1 cm and 10 degrees, the rotation error taken up to the object's
   declared proper symmetries (``ObjectAsset.symmetries``), over all poses;
   ``register_success_accepted`` the same over the accepted ones;
@@ -95,6 +96,7 @@ logger = logging.getLogger("bench_pose")
 
 _HERE = Path(__file__).resolve().parent
 DEFAULT_YCB = _HERE.parent.parent / "shared" / "ycb-dev"
+PARTIAL_TP_FLOOR = 0.93
 
 
 # ------------------------------------------------------------------------ frames
@@ -367,10 +369,12 @@ def calibrate(trials, base: ParticleFilterConfig):
     """Thresholds that best separate right from wrong pairings on these trials.
 
     For complete (mesh) models and for partial (TSDF) models separately, over a
-    grid of ``(min_explained, max_see_through)``, the pair maximising the smaller
-    of the true-negative and the true-positive rate is chosen; among ties, the
-    one in the middle of the plateau. Returns the tuned config and the plateau
-    sizes.
+    grid of ``(min_explained, max_see_through)``: for complete models the pair
+    maximising the smaller of the true-negative and the true-positive rate; for
+    partial ones the pair maximising the true-negative rate among those that
+    accept at least :data:`PARTIAL_TP_FLOOR` of the right ones (the goal, 0.90,
+    and a margin). Among ties, the one in the middle of the plateau. Returns the
+    tuned config and the plateau sizes.
     """
     tuned, ties = base, {}
     for kind, ex_name, st_name in (
@@ -386,7 +390,11 @@ def calibrate(trials, base: ParticleFilterConfig):
             for st in np.round(np.arange(0.02, 0.41, 0.01), 2):
                 cfg = replace(base, **{ex_name: float(ex), st_name: float(st)})
                 r = rates(group, cfg)
-                score = min(r[f"reject_true_negative{suffix}"], r[f"accept_true_positive{suffix}"])
+                tn, tp = r[f"reject_true_negative{suffix}"], r[f"accept_true_positive{suffix}"]
+                if kind == "full":
+                    score = min(tn, tp)
+                else:  # the goal is on right partial models: keep it, reject what remains
+                    score = tn if tp >= PARTIAL_TP_FLOOR else tp - 1.0
                 table.append((score, float(ex), float(st)))
         top = max(row[0] for row in table)
         plateau = np.array([row[1:] for row in table if row[0] >= top - 1e-9])

@@ -18,11 +18,9 @@ class ParticleFilterConfig:
     n_particles : int
         M, the number of pose hypotheses (paper: 625).
     n_iterations : int
-        K, the number of diffuse-render-weigh-resample rounds. 40 (with the
-        restarts below) registers the built-in objects' full models in a median of
-        about 1.3 s on 2 cores with the success of ``benchmarks/bench_pose.py``; 80
-        without restarts registered no more of the box poses (11 of 16 against 12 of
-        16 at 40) at twice the time: the failures are wrong local optima, which
+        K, the number of diffuse-render-weigh-resample rounds. With the restarts
+        below, more iterations did not register more poses in
+        ``benchmarks/bench_pose.py``: the failures are wrong local optima, which
         more iterations do not leave.
     inlier_threshold : float
         d_thres: a rendered pixel is an inlier when it is within this depth of the
@@ -38,9 +36,8 @@ class ParticleFilterConfig:
         keeps 10 %); the rest are drawn in proportion to their weight.
     trans_sigma : (float, float)
         Standard deviation (m) of the translation diffusion at the first and the
-        last iteration; it narrows geometrically in between. Starting at 4 cm (as
-        the authors' tool does) rather than 2 cm registered 11 of 12 noisy box
-        poses instead of 10 of 12 at K = 40 (same time per registration).
+        last iteration; it narrows geometrically in between. It starts at 4 cm, as
+        the authors' tool does, which registered more noisy box poses than 2 cm.
     rot_sigma : (float, float)
         Same for the rotation (rad, per axis of the rotation vector).
     init_offset : float
@@ -53,13 +50,10 @@ class ParticleFilterConfig:
     n_restarts : int
         Searches run again from a new start, at most this many times, while the best
         hypothesis explains fewer than ``restart_below`` of the observed pixels; the
-        hypotheses of every search go to the rejection tests, best first. On noisy
-        simulated poses of the two boxes (the registration of
-        ``benchmarks/bench_pose.py``, 12 poses each), K = 40 registered 0.875 of them
-        without restarts, 0.958 with two, and 1.0 with two and ``init_depth`` 1 (on
-        another seed). A correct full-model pose explains about 0.99 of the pixels,
-        the wrong local optima 0.7 to 0.92. A search that succeeds at once costs
-        nothing more.
+        hypotheses of every search go to the rejection tests, best first. A single
+        search lands in a wrong local optimum for some box poses, where the best
+        hypothesis explains clearly fewer pixels than a correct full-model pose;
+        a search that succeeds at once costs nothing more.
     restart_below : float
         Inlier ratio (inliers over observed RoI pixels) under which a search restarts.
     scene_voxel : float
@@ -107,10 +101,10 @@ class ParticleFilterConfig:
     scene_voxel: float = 0.005
     free_margin: float = 0.01
     n_verify: int = 8
-    min_explained: float = 0.95
-    max_see_through: float = 0.1
-    min_explained_partial: float = 0.75
-    max_see_through_partial: float = 0.25
+    min_explained: float = 0.94
+    max_see_through: float = 0.08
+    min_explained_partial: float = 0.86
+    max_see_through_partial: float = 0.17
     unknown_tolerance: float = 0.003
 
     def __post_init__(self) -> None:

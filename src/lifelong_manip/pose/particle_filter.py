@@ -16,13 +16,22 @@ Given a frame, the object's pixels (from segmentation) and the table plane:
    ``elite_fraction`` kept as they are); the best particle ever seen is kept, so
    the answer never gets worse; while the best explains fewer than
    ``restart_below`` of the observed pixels, steps 3 and 4 run again, at most
-   ``n_restarts`` times (an addition to the paper: a single search lands in a
-   wrong local optimum for about one box pose in eight);
-5. the particles, best first, are tested against the two rejection criteria:
-   ``beta_free``, the fraction of the rendered points that lie in observed free
-   space, and ``beta_collide``, the fraction below the table; the first one under
-   both thresholds is the answer. If none passes, there is no registration and
-   the caller treats the object as novel.
+   ``n_restarts`` times (an addition to the paper: a single search sometimes
+   lands in a wrong local optimum);
+5. the best distinct hypotheses (``n_verify`` of them, best first) are rendered
+   in a window that holds the object's pixels and the whole model, and tested
+   (:class:`HypothesisCheck`): the paper's two criteria, ``beta_free`` (the
+   fraction of the rendered points in the scene TSDF's observed free space) and
+   ``beta_collide`` (below the table), under beta1 and beta2; and our two, which
+   do the work of telling a wrong model from a right one: the model must explain
+   at least ``min_explained`` of the object's observed pixels (by depth, or for a
+   TSDF model by its unseen space, where a partial model cannot rule a point out)
+   and fewer than ``max_see_through`` of its rendered pixels may lie in front of
+   what the camera saw (in any observed pixel, the table included). A TSDF model,
+   perhaps partial, is held to the looser ``_partial`` limits. The first
+   hypothesis that passes is the answer; if none does, there is no registration
+   and the caller treats the object as novel. The thresholds are calibrated by
+   ``benchmarks/bench_pose.py --calibrate`` on one seed and reported on another.
 """
 
 from __future__ import annotations

@@ -61,26 +61,21 @@ class TrackerConfig:
     integrate : bool
         Fuse each frame into the model at the tracked pose.
     refresh_every : int
-        Rebuild the splat model from the growing TSDF every this many frames. On
-        the three scripted turns below (with ``estimate_top`` 3), 20 gave mean
-        errors of 3.1, 3.3 and 4.1 mm at 15 to 22 frames per second, against 3.6,
-        4.6 and 5.0 mm at 13 to 19 for 10: surface fused at slightly wrong poses
+        Rebuild the splat model from the growing TSDF every this many fused
+        frames. Rarely is better than often: surface fused at slightly wrong poses
         feeds back into the model less often.
+    estimate_top : int
+        The pose reported (and carried to the next frame) is the mean of this many
+        best particles (translations averaged, rotations by their chordal mean),
+        not the single best (1), whose weight is the maximum of noisy counts; a
+        few is better than one on the in-hand turns of ``benchmarks/bench_pose.py``,
+        while many lag behind a fast hand whose kinematics err
+        (``tests/pose/test_tracker.py``).
     min_support : float
         A frame whose estimate is supported by fewer than this fraction of its
         rendered pixels is a bad fit (and is not fused).
     lost_after : int
         Bad fits in a row after which the object is reported lost.
-    estimate_top : int
-        The pose reported (and carried to the next frame) is the mean of this many
-        best particles (translations averaged, rotations by their chordal mean),
-        not the single best (1), whose weight is the maximum of noisy counts. On
-        three scripted in-hand turns of ``benchmarks/bench_pose.py`` (seeds 0 to 2,
-        ``refresh_every`` 10) 3 gave mean errors of 3.6, 4.6 and 5.0 mm (1.9 to 2.2
-        degrees) against 6.7, 6.3 and 6.7 mm for the single best, at the same
-        speed; 10 was about as
-        good there but lags behind a fast hand whose kinematics err by 3 mm and 1
-        degree a frame (``tests/pose/test_tracker.py``).
     """
 
     n_particles: int = 200
@@ -215,6 +210,15 @@ class Tracker:
         Returns
         -------
         TrackResult
+            With ``lost`` True (and the reason) once the fit has collapsed for
+            ``lost_after`` frames or the predicted model has left the camera's
+            view; the pose is then the end effector's prediction and the frame is
+            not fused.
+
+        Raises
+        ------
+        ValueError
+            If ``exclude`` has the wrong shape.
         """
         t0 = time.perf_counter()
         cfg = self.config
