@@ -33,7 +33,9 @@ features are cached as recording ``.npz`` files (layout in
   ``memory_mb_10k``: the stacked centres' size; ``rss_delta_mb_10k``: process
   RSS growth while building them.
 - ``extract_ms``: ms per crop of the default extractor; ``query_total_ms_10k``:
-  one whole query (8 rotations, their extraction, the 10k-object search).
+  one whole query (8 rotations, their extraction, the 10k-object search);
+  ``query_ms_10k_d75``: the same search at the previous default's D = 75,
+  timed in the same run (a reference when the machine is busy).
 - ``--calibrate``: calibrate delta again (the delta of largest mean recall with
   mean precision >= 0.98 on every calibration recording: the built-in objects
   of seed + 1000 and, with ``--objects``, the calibrating half); how the shipped
@@ -383,6 +385,10 @@ def main() -> None:
             f"  {c['objects']:6d} objects  {c['query_ms']:8.3f} ms  "
             f"{c['memory_mb']:8.1f} MB centres  {c['rss_delta_mb']:8.1f} MB RSS"
         )
+    # the previous default's dimension, timed in the same run (a reference on a busy machine)
+    ref_curve = speed(LabHistogramExtractor().dim, np.random.default_rng(args.seed), delta)[0]
+    ref_ms = ref_curve[-1]["query_ms"]
+    print(f"  reference: D = {LabHistogramExtractor().dim} (previous default) {ref_ms:8.3f} ms")
     big.extractor = ex
     totals = []
     for c, s in zip(crops[:10], scales[:10], strict=True):
@@ -407,6 +413,7 @@ def main() -> None:
         table2=table,
         query_ms_10k=curve[-1]["query_ms"],
         query_total_ms_10k=total_ms,
+        query_ms_10k_d75=ref_ms,
         memory_mb_10k=mem,
         rss_delta_mb_10k=rss,
         speed_curve=curve,

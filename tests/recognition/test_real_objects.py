@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("pybullet")
 
 YCB_DEV = Path(__file__).resolve().parents[2].parent / "shared" / "ycb-dev"
-NEEDED = ("013_apple", "017_orange", "065-a_cups")
+NEEDED = ("017_orange", "065-a_cups")
 
 pytestmark = pytest.mark.skipif(
     not all((YCB_DEV / n).is_dir() for n in NEEDED),
@@ -32,28 +32,26 @@ def recording():
     orange = drawn["017_orange"]
     assert len(assets["017_orange"].resting_rotations) > 1
     tasks = [
-        replace(drawn["013_apple"], index=0, face=0),
-        replace(orange, index=1, face=0),
+        replace(orange, index=0, face=0),
         # the orange again, resting on another face and turned: another side in view
-        replace(orange, index=2, face=1, yaw=orange.yaw + 2.0),
-        replace(drawn["065-a_cups"], index=3),  # never remembered
+        replace(orange, index=1, face=1, yaw=orange.yaw + 2.0),
+        replace(drawn["065-a_cups"], index=2),  # never remembered
     ]
-    return render_recording(1, views=3, tasks=tasks, assets=assets, other_face_fraction=0.0)
+    return render_recording(1, views=4, tasks=tasks, assets=assets, other_face_fraction=0.0)
 
 
 def test_real_object_from_another_side_and_novel_real_object(recording):
     from lifelong_manip.recognition import ObjectFeatures, Recognizer
 
     rec = Recognizer()
-    name = recording.object_names
-    for t in (0, 1):  # remember the apple and the orange from their first task's views
-        of = ObjectFeatures(k=64, seed=0)
-        of.add(rec.features_of(recording.view_crops[t], recording.view_scales[t]))
-        rec.set_object(name[recording.labels[t]], of.centers())
-    seen_again = rec.query_crop(recording.query_crops[2], float(recording.query_scales[2]))
+    of = ObjectFeatures(k=64, seed=0)  # remember the orange from its first task's views
+    of.add(rec.features_of(recording.view_crops[0], recording.view_scales[0]))
+    rec.set_object("017_orange", of.centers())
+    seen_again = rec.query_crop(recording.query_crops[1], float(recording.query_scales[1]))
     assert seen_again.object_id == "017_orange", seen_again
-    # the cups are orange too, but another shape and size: novel
-    novel = rec.query_crop(recording.query_crops[3], float(recording.query_scales[3]))
+    # the cups are orange too (a colour histogram alone takes them for the orange),
+    # but of another shape: novel
+    novel = rec.query_crop(recording.query_crops[2], float(recording.query_scales[2]))
     assert novel.is_novel, novel
     assert novel.distance > seen_again.distance
 

@@ -140,3 +140,26 @@ def test_crop_scale():
         crop_scale(mask, depth[:-1], 600.0)
     with pytest.raises(ValueError, match="fx"):
         crop_scale(mask, depth, 0.0)
+
+
+def test_recognizer_from_memory_checks_descriptor(tmp_path, make_object):
+    from lifelong_manip.memory import ObjectMemory
+    from lifelong_manip.tsdf import TSDFConfig, TSDFVolume
+
+    rec = Recognizer()
+    rgb, mask = make_object("blue_disc")
+    depth = np.full(mask.shape, 0.7, np.float32)
+    crop = crop_object(rgb, mask)
+    feats = rec.features_of(rotations(crop), np.full(8, crop_scale(mask, depth, 600.0)))
+    model = TSDFVolume.from_bounds(np.zeros(3), np.full(3, 0.02), TSDFConfig(voxel_size=0.002))
+    with ObjectMemory(
+        tmp_path / "m", descriptor=rec.descriptor, feature_dim=rec.extractor.dim
+    ) as m:
+        oid = m.add(model, feats, feats[:2])
+        back = Recognizer.from_memory(m)
+    assert back.object_ids == [oid]
+    assert back.query(rgb, mask, depth, 600.0).object_id == oid
+    other = ColorShapeSizeExtractor(weights=(1.0, 1.0, 0.0, 0.0))
+    with ObjectMemory(tmp_path / "m") as m:
+        with pytest.raises(ValueError, match="expected 'color_shape_size_v1_w1,1,0,0"):
+            Recognizer.from_memory(m, extractor=other)

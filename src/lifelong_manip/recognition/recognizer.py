@@ -218,6 +218,43 @@ class Recognizer:
         rec._set_counts(counts)
         return rec
 
+    @classmethod
+    def from_memory(cls, memory, **kwargs) -> Recognizer:
+        """Build from every object of an object memory (its ids and cluster centres).
+
+        Parameters
+        ----------
+        memory : lifelong_manip.memory.ObjectMemory
+            Opened with ``descriptor`` (and ``feature_dim``) of this
+            recognizer's extractor, or holding a descriptor record.
+        **kwargs
+            Passed to the constructor (``extractor``, ``delta``, ...).
+
+        Raises
+        ------
+        ValueError
+            If the memory records another descriptor or none while it holds
+            objects, or its centres have another dimension than the
+            extractor's features (the memory is not read further).
+        """
+        rec = cls(**kwargs)
+        stored = memory.descriptor
+        if len(memory) and stored != rec.descriptor:
+            raise ValueError(
+                f"the memory's features come from descriptor {stored!r}, expected "
+                f"{rec.descriptor!r}: refused, they would be misread"
+            )
+        ids, centers, owner = memory.all_centers()
+        dim = getattr(rec.extractor, "dim", None)
+        if len(ids) and dim is not None and centers.shape[1] != dim:
+            raise ValueError(
+                f"the memory's centres have D={centers.shape[1]}, expected D={dim} "
+                f"(descriptor {rec.descriptor!r})"
+            )
+        if not len(ids):
+            return rec
+        return cls.from_arrays(ids, centers, owner, **kwargs)
+
     def _set_counts(self, counts: np.ndarray) -> None:
         self._counts = np.asarray(counts, np.int64)
         self._starts = np.concatenate([[0], np.cumsum(self._counts)[:-1]]).astype(np.int64)
