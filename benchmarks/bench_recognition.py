@@ -65,6 +65,7 @@ from lifelong_manip.experiments import object_folders, render_object_recording, 
 from lifelong_manip.recognition import (
     ColorShapeSizeExtractor,
     ColorTextureExtractor,
+    HueHistogramExtractor,
     LabHistogramExtractor,
     Recognizer,
     calibrate_delta,
@@ -206,13 +207,17 @@ def candidates() -> dict:
     return {
         "lab_hist (previous default)": LabHistogramExtractor(),
         "color_texture": ColorTextureExtractor(),
-        "colour + silhouette": ColorShapeSizeExtractor(weights=(1.0, 1.0, 0.0, 0.0)),
-        "colour + size": ColorShapeSizeExtractor(weights=(1.0, 0.0, 1.0, 0.0)),
-        "colour + silhouette + size (default)": ColorShapeSizeExtractor(),
-        "colour + silhouette + size + LBP": ColorShapeSizeExtractor(
+        "hue_hist": HueHistogramExtractor(),
+        "lab_hist + silhouette + size": ColorShapeSizeExtractor(
+            weights=(1.0, 0.4, 0.6, 0.0), color=LabHistogramExtractor()
+        ),
+        "hue + silhouette": ColorShapeSizeExtractor(weights=(1.0, 0.6, 0.0, 0.0)),
+        "hue + size": ColorShapeSizeExtractor(weights=(1.0, 0.0, 0.8, 0.0)),
+        "hue + silhouette + size (default)": ColorShapeSizeExtractor(),
+        "hue + silhouette + size + LBP": ColorShapeSizeExtractor(
             weights=(*ColorShapeSizeExtractor().weights[:3], 0.4)
         ),
-        "colour + silhouette + size, soft bins": ColorShapeSizeExtractor(
+        "hue + silhouette + size, soft bins": ColorShapeSizeExtractor(
             silhouette=("elongation", "solidity", "circularity", "rectangularity"),
             extents=("sqrt_area", "length", "width"),
             shape_scales=None,

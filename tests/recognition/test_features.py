@@ -168,3 +168,29 @@ def test_lab_default_ignores_lightness():
     assert 1 - a @ b < 1e-6
     a2, b2 = LabHistogramExtractor(l_bins=2).extract(np.stack([lit, shaded]))
     assert 1 - a2 @ b2 > 0.1
+
+
+def test_hue_histogram_shading_robust_and_bad_input():
+    from lifelong_manip.recognition import HueHistogramExtractor, LabHistogramExtractor
+
+    ex = HueHistogramExtractor()
+    rng = np.random.default_rng(4)
+
+    def patch(rgb):
+        img = np.zeros((64, 64, 3), np.uint8)
+        noise = rng.integers(-4, 5, size=(40, 40, 3))
+        img[12:52, 12:52] = np.clip(np.array(rgb) + noise, 1, 255)
+        return img
+
+    lit, shaded, other = patch((200, 60, 40)), patch((110, 33, 22)), patch((200, 140, 40))
+    f = ex.extract(np.stack([lit, shaded, other]))
+    assert f.shape == (3, ex.dim) and f.dtype == np.float32
+    np.testing.assert_allclose(np.linalg.norm(f, axis=1), 1.0, rtol=1e-5)
+    # the same red in shade keeps its hue; an orange does not
+    assert 1 - f[0] @ f[1] < 0.2 * (1 - f[0] @ f[2])
+    lab = LabHistogramExtractor().extract(np.stack([lit, shaded]))
+    assert 1 - f[0] @ f[1] < 1 - lab[0] @ lab[1]
+    with pytest.raises(ValueError, match="all black"):
+        ex.extract(np.zeros((1, 8, 8, 3), np.uint8))
+    with pytest.raises(ValueError, match="hue_bins"):
+        HueHistogramExtractor(hue_bins=1)

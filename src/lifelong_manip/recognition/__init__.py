@@ -14,6 +14,7 @@ from .crop import crop_object, crop_scale, object_pixels, rotations
 from .features import (
     ColorTextureExtractor,
     FeatureExtractor,
+    HueHistogramExtractor,
     LabHistogramExtractor,
     l2_normalize,
 )
@@ -45,6 +46,7 @@ __all__ = [
     "ColorShapeSizeExtractor",
     "ColorTextureExtractor",
     "FeatureExtractor",
+    "HueHistogramExtractor",
     "LabHistogramExtractor",
     "ObjectFeatures",
     "RecognitionResult",

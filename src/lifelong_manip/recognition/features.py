@@ -18,6 +18,7 @@ from .crop import object_pixels
 __all__ = [
     "ColorTextureExtractor",
     "FeatureExtractor",
+    "HueHistogramExtractor",
     "LabHistogramExtractor",
     "check_images",
     "l2_normalize",
@@ -415,6 +416,111 @@ class LabHistogramExtractor:
             px = img[fg].astype(np.int64) >> 2
             cells = self._lut[(px[:, 0] * 64 + px[:, 1]) * 64 + px[:, 2]]
             h = np.bincount(cells, minlength=self._dim).astype(np.float64)
+            h = np.minimum(h / h.sum(), self.cap) ** self.power
+            out[i] = h / np.linalg.norm(h)
+        return out
+
+
+class HueHistogramExtractor:
+    """Weight-free colour descriptor robust to shading: a histogram of CIELab hue angles.
+
+    What it is: the object's pixels (as in :class:`LabHistogramExtractor`:
+    not black in the crop, the one-pixel rim left out) are converted to 8-bit
+    CIELab (OpenCV). A pixel whose chroma ``hypot(a - 128, b - 128)`` is at
+    least ``min_chroma`` counts for its hue angle ``atan2(b - 128, a - 128)``,
+    split linearly between the two nearest of ``hue_bins`` circular bins; a
+    pixel of lower chroma (white, grey, black) counts in one of ``grey_bins``
+    lightness bins. The histogram is L1-normalised, each bin capped at
+    ``cap``, raised to ``power`` and L2-normalised, as in
+    :class:`LabHistogramExtractor`.
+
+    Why: the faces of a real object lit from different angles (the inside
+    and outside of a bowl, the sides of a toy brick) differ in lightness and
+    therefore in chroma, whose magnitude shrinks with lightness, while their
+    hue stays: a histogram of (a, b) cells moves with the shading, a
+    histogram of hue angles much less. Linear assignment to the bins keeps
+    a hue near a bin border from jumping between bins with the camera noise.
+    It is also short (``hue_bins + grey_bins`` dimensions), which keeps the
+    query over a large memory fast.
+
+    Parameters
+    ----------
+    input_size : int
+        Side of the crops it is made for (a histogram does not depend on it).
+    hue_bins, grey_bins : int
+        Circular hue bins; lightness bins of the achromatic pixels.
+    min_chroma : float
+        Chroma (8-bit Lab units) from which a pixel counts for its hue.
+    cap, power : float
+        As in :class:`LabHistogramExtractor`.
+    """
+
+    def __init__(
+        self,
+        input_size: int = 128,
+        hue_bins: int = 24,
+        grey_bins: int = 3,
+        min_chroma: float = 12.0,
+        cap: float = 0.03,
+        power: float = 0.35,
+    ) -> None:
+        self.input_size = int(input_size)
+        self.hue_bins, self.grey_bins = int(hue_bins), int(grey_bins)
+        self.min_chroma = float(min_chroma)
+        self.cap, self.power = float(cap), float(power)
+        if self.input_size < 16:
+            raise ValueError(f"input_size must be >= 16, got {input_size}")
+        if self.hue_bins < 2 or self.grey_bins < 1:
+            raise ValueError(f"need hue_bins >= 2, grey_bins >= 1, got {hue_bins}, {grey_bins}")
+        if not self.min_chroma >= 0:
+            raise ValueError(f"min_chroma must be >= 0, got {min_chroma}")
+        if not 0 < self.cap <= 1:
+            raise ValueError(f"cap must be in (0, 1], got {cap}")
+        if not self.power > 0:
+            raise ValueError(f"power must be > 0, got {power}")
+        self.name = (
+            f"hue_hist_v1_{self.hue_bins}+{self.grey_bins}_c{self.min_chroma:g}"
+            f"_cap{self.cap:g}_p{self.power:g}"
+        )
+
+    @property
+    def dim(self) -> int:
+        """Feature dimension D = ``hue_bins + grey_bins``."""
+        return self.hue_bins + self.grey_bins
+
+    def extract(self, images: np.ndarray) -> np.ndarray:
+        """Features ``(N, D) float32`` of crops ``(N, H, W, 3) uint8`` (rows of unit norm).
+
+        Vectorised numpy per crop (one Lab conversion, two ``bincount`` calls).
+
+        Raises
+        ------
+        ValueError
+            If the batch has the wrong shape or dtype, or a crop is all black
+            (no object pixel).
+        """
+        images = check_images(images)
+        nh, ng = self.hue_bins, self.grey_bins
+        out = np.empty((len(images), nh + ng), np.float32)
+        kernel = np.ones((3, 3), np.uint8)
+        for i, img in enumerate(images):
+            fg = object_pixels(img)
+            if not fg.any():
+                raise ValueError(f"crop {i} is all black: there is no object in it")
+            inner = cv2.erode(fg.astype(np.uint8), kernel).astype(bool)
+            if inner.sum() >= 16:
+                fg = inner
+            lab = cv2.cvtColor(img, cv2.COLOR_RGB2LAB)[fg].astype(np.float32)
+            a, b = lab[:, 1] - 128.0, lab[:, 2] - 128.0
+            chromatic = np.hypot(a, b) >= self.min_chroma
+            pos = (np.arctan2(b[chromatic], a[chromatic]) + np.pi) / (2 * np.pi) * nh - 0.5
+            lo = np.floor(pos)
+            frac = pos - lo
+            lo = lo.astype(np.int64) % nh
+            h = np.bincount(lo, weights=1.0 - frac, minlength=nh)
+            h += np.bincount((lo + 1) % nh, weights=frac, minlength=nh)
+            grey = np.minimum((lab[~chromatic, 0] * ng / 256.0).astype(np.int64), ng - 1)
+            h = np.concatenate([h, np.bincount(grey, minlength=ng).astype(np.float64)])
             h = np.minimum(h / h.sum(), self.cap) ** self.power
             out[i] = h / np.linalg.norm(h)
         return out

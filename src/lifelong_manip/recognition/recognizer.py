@@ -51,8 +51,8 @@ LAB_HISTOGRAM_DELTA = 0.08
 #: Threshold for the default :class:`~.shape_color.ColorShapeSizeExtractor` features
 #: (its default parameters). Calibrated with :func:`~.ablation.calibrate_delta`
 #: (``criterion="precision"``: the delta of largest mean recall whose mean precision
-#: is >= 0.98 on every calibration recording; K = 64, 30 shuffles, deltas 0.01 ..
-#: 0.20 by 0.01) on two recordings: the built-in objects' 55 tasks of seed 1000 and
+#: is >= 0.98 on every calibration recording; K = 64, 30 shuffles, deltas 0.02 ..
+#: 0.12 by 0.01) on two recordings: the built-in objects' 55 tasks of seed 1000 and
 #: the calibrating half of the real objects of ``../shared/ycb-dev`` (by sorted
 #: name, even positions; 3 tasks each, seed 0), not on the objects or the seed the
 #: benchmark reports. ``benchmarks/bench_recognition.py --objects DIR --calibrate``

@@ -4,8 +4,10 @@
 the cosine distance of two features is the weighted mean of the blocks'
 cosine distances (weights squared, normalised):
 
-1. **colour**: the chroma histogram of :class:`~.features.LabHistogramExtractor`
-   (which colours the object has);
+1. **colour**: which colours the object has, by default the hue histogram of
+   :class:`~.features.HueHistogramExtractor` (robust to the shading of faces
+   lit from different angles), or the chroma histogram of
+   :class:`~.features.LabHistogramExtractor`;
 2. **silhouette**: rotation-invariant measures of the object's mask in the
    crop (by default elongation, solidity and the circularity of its convex
    hull; rectangularity can be added), each encoded by cosines and sines of
@@ -42,7 +44,7 @@ import cv2
 import numpy as np
 
 from .crop import object_pixels
-from .features import _RING, _RIU2, LabHistogramExtractor, check_images
+from .features import _RING, _RIU2, FeatureExtractor, HueHistogramExtractor, check_images
 
 __all__ = ["EXTENTS", "MIN_OBJECT_PIXELS", "SILHOUETTE_MEASURES", "ColorShapeSizeExtractor"]
 
@@ -135,8 +137,10 @@ class ColorShapeSizeExtractor:
         Weights of the colour, silhouette, size and texture blocks; the cosine
         distance of two features is ``sum(w_i^2 d_i) / sum(w_i^2)`` over the
         blocks' cosine distances ``d_i``.
-    color : LabHistogramExtractor, optional
-        The colour block (default: its defaults).
+    color : FeatureExtractor, optional
+        The colour block: any extractor with a ``dim`` (default
+        :class:`~.features.HueHistogramExtractor`; a
+        :class:`~.features.LabHistogramExtractor` is the other candidate).
     shape_bins, shape_sigma : int, float
         Soft bins of each silhouette measure over ``[0, 1]`` and their width.
     size_range : (float, float)
@@ -158,13 +162,13 @@ class ColorShapeSizeExtractor:
     -----
     Its novelty threshold is :data:`~.recognizer.SHAPE_SIZE_DELTA` for the
     default parameters (calibrated, see there). The default feature has
-    D = 91 (colour 75, silhouette 12, size 4).
+    D = 43 (colour 27, silhouette 12, size 4).
     """
 
     def __init__(
         self,
-        weights: tuple[float, float, float, float] = (1.0, 0.4, 0.6, 0.0),
-        color: LabHistogramExtractor | None = None,
+        weights: tuple[float, float, float, float] = (1.0, 0.6, 0.8, 0.0),
+        color: FeatureExtractor | None = None,
         shape_bins: int = 10,
         shape_sigma: float = 0.07,
         size_range: tuple[float, float] = (0.01, 0.5),
@@ -179,7 +183,7 @@ class ColorShapeSizeExtractor:
         self.weights = np.asarray(weights, dtype=np.float64)
         if self.weights.shape != (4,) or np.any(self.weights < 0) or not self.weights.any():
             raise ValueError(f"weights must be 4 non-negative numbers, not all 0, got {weights}")
-        self.color = color if color is not None else LabHistogramExtractor(input_size=input_size)
+        self.color = color if color is not None else HueHistogramExtractor(input_size=input_size)
         self.shape_bins, self.shape_sigma = int(shape_bins), float(shape_sigma)
         self.size_range = (float(size_range[0]), float(size_range[1]))
         self.size_bins, self.size_sigma = int(size_bins), float(size_sigma)
