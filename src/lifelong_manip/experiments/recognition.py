@@ -71,7 +71,9 @@ def render_recording(
     Returns
     -------
     Recording
-        Without features.
+        Without features; with every crop's scale (metres per crop pixel,
+        :func:`lifelong_manip.recognition.crop_scale` of the mask and the
+        frame's depth, what the robot's camera gives).
 
     Raises
     ------
