@@ -101,3 +101,28 @@ def test_bad_node_indices_are_refused():
         lazy_astar(nodes, adj, 7, 3, lambda u, v: True)
     with pytest.raises(ValueError, match="goal"):
         lazy_astar(nodes, adj, 0, -1, lambda u, v: True)
+
+
+def _csr(adj):
+    indptr = np.concatenate([[0], np.cumsum([len(a) for a in adj])]).astype(np.int64)
+    indices = np.concatenate([np.asarray(a, dtype=np.int64) for a in adj])
+    return indptr, indices
+
+
+def test_the_compiled_csr_search_agrees_with_the_list_search():
+    xy, adj = _grid(7)
+    rng = np.random.default_rng(0)
+    xy = xy + rng.uniform(-0.2, 0.2, size=xy.shape)  # break ties
+    bad = {(min(u, v), max(u, v)) for u in range(49) for v in adj[u] if rng.random() < 0.2}
+
+    def valid(u, v):
+        return (min(u, v), max(u, v)) not in bad
+
+    inv_list, inv_csr = set(), set()
+    a = lazy_astar(xy, adj, 0, 48, valid, inv_list)
+    b = lazy_astar(xy, _csr(adj), 0, 48, valid, inv_csr)
+    assert a == b
+    assert inv_list == inv_csr
+    # Known invalid edges are honoured by the compiled search from the start.
+    c = lazy_astar(xy, _csr(adj), 0, 48, lambda u, v: True, invalid=set(inv_csr))
+    assert c == a

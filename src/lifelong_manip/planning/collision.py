@@ -717,6 +717,7 @@ class CollisionModel:
             self._home[arm] = np.asarray(model.specs[arm].home, dtype=np.float64)
         self._scratch = {a: self._new_scratch(a) for a in self.spheres}
         self._other_cache: dict[str, tuple] = {}
+        self._default_env: dict[str, tuple] = {}
         self._empty = np.zeros((0, 3))
         logger.debug(
             "collision model: %s spheres",
@@ -764,6 +765,9 @@ class CollisionModel:
         attached: AttachedObject | None,
         obstacles: np.ndarray | None,
     ) -> tuple:
+        if other_q is None and attached is None and obstacles is None:
+            if arm in self._default_env:
+                return self._default_env[arm]
         other = self.other_arm(arm)
         if other is None:
             o = (self._empty, np.zeros(0), np.zeros(1, np.int64), self._empty, np.zeros(0))
@@ -798,18 +802,10 @@ class CollisionModel:
                 ar = float(np.linalg.norm(att - ac, axis=1).max())
             else:
                 ac, ar = np.zeros(3), 0.0
-        return (
-            self.box_R,
-            self.box_t,
-            self.box_h,
-            *o,
-            obs,
-            lo,
-            hi,
-            att,
-            ac,
-            float(ar),
-        )
+        env = (self.box_R, self.box_t, self.box_h, *o, obs, lo, hi, att, ac, float(ar))
+        if other_q is None and attached is None and obstacles is None:
+            self._default_env[arm] = env
+        return env
 
     def _code(self, arm, q, env, ignore_tool_obstacles) -> int:
         poses, wc, gw = self._scratch[arm]

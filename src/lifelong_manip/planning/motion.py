@@ -73,23 +73,29 @@ class MotionPlan:
         }
 
 
-class _Augmented:
-    """A roadmap's neighbour lists with the start and goal nodes joined in."""
+def _augmented_csr(
+    rm: Roadmap, extra: dict[int, list[int]], n_total: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The roadmap's CSR graph with more nodes and edges (``extra[i]``: new neighbours of i)."""
+    n = len(rm)
+    base = np.zeros(n_total, dtype=np.int64)
+    base[:n] = np.diff(rm.indptr)
+    more = np.zeros(n_total, dtype=np.int64)
+    for i, nbrs in extra.items():
+        more[i] = len(nbrs)
+    indptr = np.zeros(n_total + 1, dtype=np.int64)
+    np.cumsum(base + more, out=indptr[1:])
+    indices = np.empty(indptr[-1], dtype=np.int64)
+    shift = indptr[:n] - rm.indptr[:n]
+    indices[np.arange(len(rm.indices)) + np.repeat(shift, base[:n])] = rm.indices
+    for i, nbrs in extra.items():
+        start = indptr[i] + base[i]
+        indices[start : start + len(nbrs)] = nbrs
+    return indptr, indices
 
-    def __init__(self, base: list[np.ndarray], extra: dict[int, list[int]]) -> None:
-        self.base = base
-        self.extra = extra
 
-    def __getitem__(self, i: int):
-        add = self.extra.get(i)
-        if i < len(self.base):
-            if add:
-                return np.concatenate([self.base[i], np.asarray(add, dtype=np.int64)])
-            return self.base[i]
-        return np.asarray(add or [], dtype=np.int64)
-
-    def __len__(self) -> int:
-        return len(self.base) + 2
+class _OutOfBudget(Exception):
+    """A query checked more segments than it was allowed."""
 
 
 class MotionPlanner:
@@ -225,6 +231,7 @@ class MotionPlanner:
         other_q: np.ndarray | None = None,
         ignore_tool_obstacles: bool = False,
         shortcut: bool = True,
+        max_edges: int | None = None,
     ) -> MotionPlan:
         """A collision-free joint path of ``arm`` from ``q_start`` to ``q_goal``.
 
@@ -243,6 +250,8 @@ class MotionPlanner:
             Let the tool's links touch the obstacle points.
         shortcut : bool
             Smooth the path by skipping waypoints where the segment is free.
+        max_edges : int, optional
+            Give up (a failure, not an exception) after checking this many segments.
 
         Returns
         -------
@@ -275,6 +284,8 @@ class MotionPlanner:
 
         def seg(a: np.ndarray, b: np.ndarray) -> int:
             counter[0] += 1
+            if max_edges is not None and counter[0] > max_edges:
+                raise _OutOfBudget
             return cm.segment_code(arm, a, b, self.resolution, **kw)
 
         if seg(q_start, q_goal) == 0:
@@ -292,7 +303,7 @@ class MotionPlanner:
             for j in idx.tolist():
                 extra[special].append(j)
                 extra.setdefault(j, []).append(special)
-        adjacency = _Augmented(rm.adjacency, extra)
+        adjacency = _augmented_csr(rm, extra, n + 2)
         other = cm.other_arm(arm)
         other_home = (
             other_q is None or other is None or np.allclose(other_q, self.model.specs[other].home)
@@ -306,7 +317,10 @@ class MotionPlanner:
             return seg(nodes[u], nodes[v]) == 0
 
         invalid: set = set()
-        path = lazy_astar(nodes, adjacency, s_id, g_id, edge_valid, invalid=invalid)
+        try:
+            path = lazy_astar(nodes, adjacency, s_id, g_id, edge_valid, invalid=invalid)
+        except _OutOfBudget:
+            return fail(f"gave up after {max_edges} segment checks ({len(invalid)} in collision)")
         searches = len(invalid) + 1
         if path is None:
             plan = fail(

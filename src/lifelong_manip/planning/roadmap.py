@@ -65,6 +65,9 @@ class RoadmapConfig:
         Add IK solutions over the pick area, the handoff zone and the bin.
     max_edge : float
         Longest edge (rad, joint-space Euclidean); longer neighbours are skipped.
+    ik_seeds : int
+        Random nodes (nearest in tool position) that seed the IK of a task node
+        after the home pose.
     """
 
     n_nodes: int = 1500
@@ -75,6 +78,7 @@ class RoadmapConfig:
     resolution: float = 0.02
     task_nodes: bool = True
     max_edge: float = 3.0
+    ik_seeds: int = 6
 
     def __post_init__(self) -> None:
         if self.n_nodes < 2:
@@ -241,18 +245,6 @@ class Roadmap:
             uv, _ = camera.project(cam)
             return camera.in_image(uv, margin=config.view_margin) & (cam[:, 2] > config.min_depth)
 
-        fixed = [np.asarray(model.specs[arm].home, dtype=np.float64)]
-        n_task = 0
-        if config.task_nodes:
-            seed = fixed[0]
-            for T in task_poses(model, arm):
-                q = model.inverse_kinematics(arm, T, q_seed=seed)
-                if q is not None:
-                    fixed.append(q)
-                    n_task += 1
-        fixed_arr = np.array(fixed)
-        ok = collision.states_free(arm, fixed_arr)
-        fixed_arr = fixed_arr[ok]
         samples: list[np.ndarray] = []
         n_have, n_drawn = 0, 0
         batch = 2048
@@ -266,7 +258,23 @@ class Roadmap:
             if n_drawn > 2000 * config.n_nodes:
                 raise RuntimeError(f"could not sample {config.n_nodes} free in-view states")
         rand = np.concatenate(samples)[: config.n_nodes]
-        nodes = np.concatenate([fixed_arr, rand])
+        home = np.asarray(model.specs[arm].home, dtype=np.float64)
+        fixed = [home]
+        if config.task_nodes:
+            # IK from home and from the random nodes whose tool point is nearest the
+            # target; the first collision-free solution is kept.
+            xyz = np.array([chain.fk(q)[tool, :3, 3] for q in rand])
+            link = model.specs[arm].tool.link
+            for T in task_poses(model, arm):
+                near = np.argsort(np.linalg.norm(xyz - T[:3, 3], axis=1))[: config.ik_seeds]
+                for seed in [home, *rand[near]]:
+                    q = chain.inverse_kinematics(link, T, [seed])
+                    if q is not None and collision.states_free(arm, q[None])[0]:
+                        fixed.append(q)
+                        break
+        fixed_arr = np.array(fixed)
+        ok = collision.states_free(arm, fixed_arr)
+        nodes = np.concatenate([fixed_arr[ok], rand])
         n = len(nodes)
         k = config.neighbours(n)
         tree = cKDTree(nodes)
@@ -288,6 +296,7 @@ class Roadmap:
             "config": asdict(config),
             "k": int(k),
             "n_task_nodes": int(ok[1:].sum()),
+            "n_task_poses": len(task_poses(model, arm)) if config.task_nodes else 0,
             "n_drawn": int(n_drawn),
             "edges_tried": int(len(free)),
             "edges_kept": int(free.sum()),

@@ -1,0 +1,349 @@
+"""Motion-planning core: roadmap build and load, collision-check cost, lazy A* queries, exact peer.
+
+Usage::
+
+    python benchmarks/bench_motion.py [--nodes 1500] [--states 10000] [--queries 60] [--quick]
+
+Prints the CPU model, a table, and as its last line one JSON object with
+``roadmap_build_s``, ``roadmap_nodes``, ``roadmap_cached_s``, ``check_us``,
+``query_ms``, ``missed_collisions``, ``false_alarm_rate`` and more.
+
+The exact peer is coal (``pip install coal``): the distance between the link
+meshes (the gripper's fingers at a random opening) and the cell's boxes, the
+other arm's meshes at home and the arm's own covered link pairs. A missed
+collision is a state whose exact distance is below the checker's margin while
+the sphere check calls it free; a false alarm is a state whose exact distance
+is at least the margin while the spheres flag it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from lifelong_manip.planning.collision import AttachedObject, CollisionModel
+from lifelong_manip.planning.motion import MotionPlanner
+from lifelong_manip.planning.roadmap import RoadmapConfig, load_or_build
+from lifelong_manip.robot import RobotModel, StaticCell, default_camera
+
+
+def cpu_model() -> str:
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    for line in out.splitlines():
+        if line.startswith("Model name"):
+            return line.split(":", 1)[1].strip()
+    return "unknown"
+
+
+def top_down(xyz, yaw=0.0):
+    c, s = np.cos(yaw), np.sin(yaw)
+    T = np.eye(4)
+    T[:3, :3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ np.diag([1.0, -1.0, -1.0])
+    T[:3, 3] = xyz
+    return T
+
+
+def box_points(size, step=0.01):
+    """Surface points of a box hanging from the tool (tool frame, +z = approach axis)."""
+    axes = [np.linspace(-a / 2, a / 2, int(np.ceil(a / step)) + 1) for a in size[:2]]
+    axes.append(np.linspace(0.0, size[2], int(np.ceil(size[2] / step)) + 1))
+    g = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    on = (
+        np.isclose(np.abs(g[:, 0]), size[0] / 2)
+        | np.isclose(np.abs(g[:, 1]), size[1] / 2)
+        | np.isclose(g[:, 2], 0.0)
+        | np.isclose(g[:, 2], size[2])
+    )
+    return g[on]
+
+
+class ExactPeer:
+    """coal distances over the pairs the sphere check covers (see the module docstring)."""
+
+    def __init__(self, model, cm):
+        import coal
+
+        self.coal = coal
+        self.model, self.cm = model, cm
+        self.meshes = {}
+        for arm, chain in model.chains.items():
+            self.meshes[arm] = {}
+            for i, g in enumerate(chain.geometry):
+                if len(g.faces):
+                    bvh = coal.BVHModelOBBRSS()
+                    bvh.beginModel(len(g.faces), len(g.vertices))
+                    bvh.addVertices(np.ascontiguousarray(g.vertices, dtype=np.float64))
+                    bvh.addTriangles(np.ascontiguousarray(g.faces, dtype=np.int64))
+                    bvh.endModel()
+                    centre = (g.vertices.min(axis=0) + g.vertices.max(axis=0)) / 2
+                    radius = np.linalg.norm(g.vertices - centre, axis=1).max()
+                    self.meshes[arm][i] = (bvh, centre, radius)
+        self.boxes = []
+        for R, t, h in zip(cm.box_R, cm.box_t, cm.box_h, strict=True):
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = R, t
+            self.boxes.append((coal.Box(*(2 * h)), self._tf(T), R, t, h))
+        self.req = coal.DistanceRequest()
+
+    def _tf(self, T):
+        return self.coal.Transform3s(
+            np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3])
+        )
+
+    def distance(self, arm, q, opening, cutoff):
+        """Smallest exact distance (m), or ``cutoff`` if every pair is surely farther."""
+        chain = self.model.chains[arm]
+        s = self.cm.spheres[arm]
+        group = dict(zip(s.owner.tolist(), s.group.tolist(), strict=True))
+        moving = dict(zip(s.owner.tolist(), s.moving.tolist(), strict=True))
+        P = chain.fk(q, np.full(chain.n_movable - chain.n_arm, opening / 2))
+        other = self.cm.other_arm(arm)
+        oc = self.model.chains[other]
+        Po = oc.fk(np.asarray(self.model.specs[other].home), np.full(oc.n_movable - 7, 0.04))
+        best = cutoff
+        res = self.coal.DistanceResult()
+        for i, (mesh, ci, ri) in self.meshes[arm].items():
+            if not moving[i]:
+                continue
+            Ti, wi = self._tf(P[i]), P[i, :3, :3] @ ci + P[i, :3, 3]
+            targets = []
+            for shape, Tb, R, t, h in self.boxes:
+                gap = np.linalg.norm(np.maximum(np.abs(R.T @ (wi - t)) - h, 0.0)) - ri
+                if gap < best:
+                    targets.append((shape, Tb))
+            others = [(Po[j], m) for j, m in self.meshes[other].items()]
+            others += [
+                (P[j], m)
+                for j, m in self.meshes[arm].items()
+                if j > i and s.self_pairs[group[i], group[j]]
+            ]
+            for Pj, (mj, cj, rj) in others:
+                wj = Pj[:3, :3] @ cj + Pj[:3, 3]
+                if np.linalg.norm(wi - wj) - ri - rj < best:
+                    targets.append((mj, self._tf(Pj)))
+            for shape, T in targets:
+                res.clear()
+                best = min(best, self.coal.distance(mesh, Ti, shape, T, self.req, res))
+        return best
+
+
+def bench_exact(model, cm, n_states, rng):
+    peer = ExactPeer(model, cm)
+    missed = false_alarm = exact_free = exact_coll = 0
+    cutoff = 0.2
+    t0 = time.perf_counter()
+    per_arm = n_states // len(model.arm_names)
+    worst = []
+    for arm in model.arm_names:
+        lo, hi = model.joint_limits(arm)
+        for q in rng.uniform(lo, hi, size=(per_arm, 7)):
+            d = peer.distance(arm, q, rng.uniform(0.0, 0.08), cutoff)
+            flagged = cm.in_collision(arm, q)
+            if d < cm.margin:
+                exact_coll += 1
+                missed += not flagged
+            else:
+                exact_free += 1
+                false_alarm += flagged
+                if flagged:
+                    worst.append(d)
+    return {
+        "exact_states": per_arm * len(model.arm_names),
+        "exact_colliding": exact_coll,
+        "exact_free": exact_free,
+        "missed_collisions": int(missed),
+        "false_alarms": int(false_alarm),
+        "false_alarm_rate": false_alarm / max(exact_free, 1),
+        "false_alarm_max_clearance_m": float(max(worst)) if worst else 0.0,
+        "exact_s": time.perf_counter() - t0,
+    }
+
+
+def bench_check(model, cm, rng, n=20000):
+    out = {}
+    for arm in model.arm_names:
+        lo, hi = model.joint_limits(arm)
+        qs = rng.uniform(lo, hi, size=(n, 7))
+        free = qs[cm.states_free(arm, qs)]
+        cm.in_collision(arm, free[0])
+        t = time.perf_counter()
+        for q in free:
+            cm.in_collision(arm, q)
+        out[f"check_us_{arm}"] = 1e6 * (time.perf_counter() - t) / len(free)
+        t = time.perf_counter()
+        cm.states_free(arm, free)
+        out[f"check_kernel_us_{arm}"] = 1e6 * (time.perf_counter() - t) / len(free)
+    out["check_us"] = float(np.mean([out[f"check_us_{a}"] for a in model.arm_names]))
+    out["check_kernel_us"] = float(np.mean([out[f"check_kernel_us_{a}"] for a in model.arm_names]))
+    return out
+
+
+def query_set(planner, arm, rng, n, held):
+    """Start/goal pairs: tool over the pick area or the handoff zone -> over the bin, and back."""
+    layout = planner.cell.layout
+    bx, by = layout.bin_center_xy
+    pairs = []
+    tries = 0
+    while len(pairs) < n and tries < 20 * n:
+        tries += 1
+        x = rng.uniform(layout.pick_area.x_min, layout.pick_area.x_max)
+        y = rng.uniform(layout.pick_area.y_min, layout.pick_area.y_max)
+        a = top_down((x, y, rng.uniform(0.25, 0.35)), rng.uniform(-np.pi / 2, np.pi / 2))
+        b = top_down(
+            (bx + rng.uniform(-0.05, 0.05), by + rng.uniform(-0.02, 0.02), rng.uniform(0.3, 0.4)),
+            rng.choice([0.0, np.pi / 2]),
+        )
+        qa = planner.inverse_kinematics(arm, a, attached=held)
+        qb = planner.inverse_kinematics(arm, b, attached=held)
+        if qa is None or qb is None:
+            continue
+        pairs.append((qa, qb) if len(pairs) % 2 == 0 else (qb, qa))
+    return pairs
+
+
+def bench_queries(planner, rng, n):
+    stats = {"ms": [], "edges": [], "searches": [], "ok": 0, "n": 0, "direct": 0}
+    for arm in planner.model.arm_names:
+        held = AttachedObject(arm, box_points((0.06, 0.06, 0.12)))
+        for qa, qb in query_set(planner, arm, rng, n // 2, held):
+            plan = planner.plan(arm, qa, qb, attached=held)
+            stats["n"] += 1
+            stats["ok"] += plan.success
+            stats["ms"].append(1000 * plan.time_s)
+            stats["edges"].append(plan.edges_checked)
+            stats["searches"].append(plan.searches)
+            stats["direct"] += plan.success and plan.searches == 0
+    ms = np.array(stats["ms"])
+    return {
+        "query_ms": float(np.median(ms)) if len(ms) else float("nan"),
+        "query_ms_p90": float(np.percentile(ms, 90)) if len(ms) else float("nan"),
+        "query_success": stats["ok"] / max(stats["n"], 1),
+        "queries": stats["n"],
+        "queries_direct": stats["direct"],
+        "query_edges_checked_median": float(np.median(stats["edges"])) if ms.size else 0.0,
+        "query_searches_median": float(np.median(stats["searches"])) if ms.size else 0.0,
+    }
+
+
+def bench_ompl(model, cm, camera, arm, seconds):
+    """OMPL's PRMstar grown for ``seconds`` with the same checker (eager edges): its milestones."""
+    try:
+        from ompl import base as ob
+        from ompl import geometric as og
+    except ImportError:
+        return {"ompl": "not installed"}
+    lo, hi = model.joint_limits(arm)
+    space = ob.RealVectorStateSpace(7)
+    bounds = ob.RealVectorBounds(7)
+    for i in range(7):
+        bounds.setLow(i, float(lo[i]))
+        bounds.setHigh(i, float(hi[i]))
+    space.setBounds(bounds)
+    si = ob.SpaceInformation(space)
+    chain = model.chains[arm]
+    tool = chain.link_index[model.specs[arm].tool.link]
+
+    def valid(state) -> bool:
+        q = np.array([state[i] for i in range(7)])
+        if cm.in_collision(arm, q):
+            return False
+        p = chain.fk(q)[tool, :3, 3]
+        uv, z = camera.project_world(p[None])
+        return bool(camera.in_image(uv, 20.0)[0] and z[0] > 0.15)
+
+    si.setStateValidityChecker(valid)
+    si.setStateValidityCheckingResolution(0.02 / space.getMaximumExtent())
+    si.setup()
+    planner = og.PRMstar(si)
+    planner.setProblemDefinition(ob.ProblemDefinition(si))
+    planner.setup()
+    t = time.perf_counter()
+    planner.growRoadmap(float(seconds))
+    grown = time.perf_counter() - t
+    data = ob.PlannerData(si)
+    planner.getPlannerData(data)
+    return {"ompl_prmstar_s": grown, "ompl_prmstar_nodes": int(data.numVertices())}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--nodes", type=int, default=1500, help="random nodes per arm")
+    parser.add_argument("--states", type=int, default=10000, help="states for the exact peer")
+    parser.add_argument("--queries", type=int, default=60, help="lazy A* queries (both arms)")
+    parser.add_argument("--ompl-s", type=float, default=20.0, help="seconds to grow OMPL PRMstar")
+    parser.add_argument("--quick", action="store_true", help="small sizes, for a smoke run")
+    args = parser.parse_args()
+    if args.quick:
+        args.nodes, args.states, args.queries, args.ompl_s = 200, 400, 10, 3.0
+    rng = np.random.default_rng(0)
+    cpu = cpu_model()
+    print(f"CPU: {cpu}")
+    model = RobotModel()
+    cell = StaticCell.from_layout()
+    camera = default_camera()
+    t = time.perf_counter()
+    cm = CollisionModel(model, cell)
+    collision_model_s = time.perf_counter() - t
+    config = RoadmapConfig(n_nodes=args.nodes)
+    figures: dict = {"cpu": cpu, "collision_model_s": collision_model_s}
+    figures["spheres"] = {a: int(len(s.radii)) for a, s in cm.spheres.items()}
+    with tempfile.TemporaryDirectory() as tmp:
+        cache = Path(tmp)
+        t = time.perf_counter()
+        roadmaps = {a: load_or_build(model, cm, camera, a, config, cache) for a in model.arm_names}
+        figures["roadmap_build_s"] = time.perf_counter() - t
+        figures["roadmap_nodes"] = int(sum(len(r) for r in roadmaps.values()))
+        figures["roadmap_edges"] = int(sum(r.n_edges for r in roadmaps.values()))
+        figures["roadmap_k"] = int(roadmaps[model.arm_names[0]].meta["k"])
+        figures["roadmap_task_nodes"] = int(sum(r.meta["n_task_nodes"] for r in roadmaps.values()))
+        t = time.perf_counter()
+        for a in model.arm_names:
+            load_or_build(model, cm, camera, a, config, cache)
+        figures["roadmap_cached_s"] = time.perf_counter() - t
+        planner = MotionPlanner(model, cell, camera, cache_dir=cache, config=config, collision=cm)
+        figures.update(bench_check(model, cm, rng))
+        figures.update(bench_queries(planner, rng, args.queries))
+        figures.update(bench_exact(model, cm, args.states, rng))
+        ompl_s = min(args.ompl_s, figures["roadmap_build_s"] / 2)
+        figures.update(bench_ompl(model, cm, camera, "right", ompl_s))
+    figures["roadmap"] = "own PRM* (k-nearest rule, numba-batched edge checks)"
+    rows = [
+        ("collision model (sphere fit)", f"{figures['collision_model_s']:.2f} s"),
+        ("spheres per arm", str(figures["spheres"])),
+        ("roadmap build (both arms)", f"{figures['roadmap_build_s']:.1f} s"),
+        ("roadmap nodes / edges", f"{figures['roadmap_nodes']} / {figures['roadmap_edges']}"),
+        ("roadmap load (both arms)", f"{figures['roadmap_cached_s']:.3f} s"),
+        ("check, one state via API", f"{figures['check_us']:.1f} us"),
+        ("check, one state in a batch", f"{figures['check_kernel_us']:.1f} us"),
+        ("query, median (object held)", f"{figures['query_ms']:.1f} ms"),
+        ("query, 90th percentile", f"{figures['query_ms_p90']:.1f} ms"),
+        ("query success", f"{figures['query_success']:.2f} of {figures['queries']}"),
+        ("exact peer states", str(figures["exact_states"])),
+        ("missed collisions", str(figures["missed_collisions"])),
+        ("false alarm rate", f"{figures['false_alarm_rate']:.3f}"),
+        ("largest clearance flagged", f"{figures['false_alarm_max_clearance_m'] * 100:.1f} cm"),
+    ]
+    if "ompl_prmstar_nodes" in figures:
+        rows.append(
+            (
+                "OMPL PRMstar (eager) nodes",
+                f"{figures['ompl_prmstar_nodes']} in {figures['ompl_prmstar_s']:.1f} s",
+            )
+        )
+    width = max(len(r[0]) for r in rows)
+    for name, value in rows:
+        print(f"{name:<{width}}  {value}")
+    print(json.dumps(figures))
+
+
+if __name__ == "__main__":
+    main()
