@@ -61,13 +61,14 @@ def _pick_flat_box(world, robot):
     return body
 
 
-def _place(world, robot, yaw):
-    c = world.region.T_world_region[:3, 3]
-    over = _go(robot, "left", [c[0], c[1], 0.30], yaw)
+def _place(world, robot, offset):
+    # Towards the suction arm's side of the bin, which the arm reaches.
+    c = world.region.T_world_region[:3, 3] + np.array([-0.03, 0.05, 0.0]) + offset
+    over = _go(robot, "left", [c[0], c[1], 0.30])
     assert over.success and over.holding["left"], over.reason
-    down = _go(robot, "left", [c[0], c[1], world.region.floor_z + 0.045 + 0.025], yaw)
+    down = _go(robot, "left", [c[0], c[1], world.region.floor_z + 0.045 + 0.025])
     robot.suction_off()
-    _go(robot, "left", [c[0], c[1], 0.30], yaw)
+    _go(robot, "left", [c[0], c[1], 0.30])
     world.settle()
     return down
 
@@ -82,7 +83,7 @@ def test_scripted_suction_pick_and_place_succeeds(world, robot):
     body = _pick_flat_box(world, robot)
     lifted = world.judge.object_pose(body)[2, 3]
     assert lifted > 0.15  # the box came up with the cup, moved by physics
-    _place(world, robot, yaw=0.0)
+    _place(world, robot, offset=np.zeros(3))
     verdict = world.judge.verdict()
     assert verdict.success, verdict.reason
     assert verdict.inside and not verdict.contacts and not verdict.dropped
@@ -90,7 +91,7 @@ def test_scripted_suction_pick_and_place_succeeds(world, robot):
 
 def test_a_place_driven_into_the_bin_wall_fails_with_the_contact_named(world, robot):
     _pick_flat_box(world, robot)
-    _place(world, robot, yaw=np.pi / 2)  # the 0.175 m long box across the 0.12 m wide bin
+    _place(world, robot, offset=np.array([0.0, 0.09, 0.0]))  # half the box over the wall
     verdict = world.judge.verdict()
     assert not verdict.success
     assert any({e.a, e.b} == {"bin wall", "object"} for e in verdict.contacts), verdict.contacts

@@ -23,8 +23,6 @@ import numba as nb
 import numpy as np
 import trimesh
 
-from ..geometry.se3 import so3_log
-
 __all__ = ["KinematicChain", "LinkGeometry"]
 
 logger = logging.getLogger(__name__)
@@ -140,6 +138,112 @@ def _fk_kernel(q, T_base, origins, axes, types, parents, qslot, out):
                     + M[r, 2] * J[2, c2]
                     + M[r, 3] * J[3, c2]
                 )
+
+
+@nb.njit(cache=True)
+def _rot_log(R):
+    """Rotation vector of a rotation matrix (3,)."""
+    c = (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2.0
+    c = min(1.0, max(-1.0, c))
+    theta = np.arccos(c)
+    w = np.empty(3)
+    w[0] = R[2, 1] - R[1, 2]
+    w[1] = R[0, 2] - R[2, 0]
+    w[2] = R[1, 0] - R[0, 1]
+    s = np.sin(theta)
+    if theta < 1e-6:
+        return 0.5 * w
+    if np.pi - theta < 1e-4:
+        # Near a half-turn: the axis from the diagonal.
+        axis = np.empty(3)
+        for i in range(3):
+            axis[i] = np.sqrt(max((R[i, i] + 1.0) / 2.0, 0.0))
+        if R[0, 1] + R[1, 0] < 0 and axis[0] > 0:
+            axis[1] = -axis[1]
+        if R[0, 2] + R[2, 0] < 0 and axis[0] > 0:
+            axis[2] = -axis[2]
+        if R[1, 2] + R[2, 1] < 0 and axis[1] > 0:
+            axis[2] = -axis[2]
+        return theta * axis
+    return theta / (2.0 * s) * w
+
+
+@nb.njit(cache=True)
+def _ik_kernel(
+    seeds,
+    target,
+    link,
+    n_arm,
+    lower,
+    upper,
+    extra,
+    T_base,
+    origins,
+    axes,
+    types,
+    parents,
+    qslot,
+    pos_tol,
+    rot_tol,
+    max_iters,
+    lam2,
+):
+    """Damped least squares from each seed; returns (found, q)."""
+    n_links = origins.shape[0] + 1
+    poses = np.empty((n_links, 4, 4))
+    qq = np.zeros(n_arm + extra.shape[0])
+    qq[n_arm:] = extra
+    J = np.zeros((6, n_arm))
+    e = np.empty(6)
+    for s in range(seeds.shape[0]):
+        q = seeds[s].copy()
+        for i in range(n_arm):
+            q[i] = min(max(q[i], lower[i]), upper[i])
+        for _ in range(max_iters):
+            qq[:n_arm] = q
+            _fk_kernel(qq, T_base, origins, axes, types, parents, qslot, poses)
+            T = poses[link]
+            for i in range(3):
+                e[i] = target[i, 3] - T[i, 3]
+            dR = target[:3, :3] @ T[:3, :3].T
+            w = _rot_log(dR)
+            e[3], e[4], e[5] = w[0], w[1], w[2]
+            pe = np.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
+            re = np.sqrt(e[3] ** 2 + e[4] ** 2 + e[5] ** 2)
+            if pe <= pos_tol and re <= rot_tol:
+                return True, q
+            norm = np.sqrt(pe * pe + re * re)
+            if norm > 0.2:
+                for i in range(6):
+                    e[i] *= 0.2 / norm
+            J[:, :] = 0.0
+            child = link
+            while child > 0:
+                k = child - 1
+                if types[k] != 0 and qslot[k] < n_arm:
+                    F = poses[parents[k]] @ origins[k]
+                    a = F[:3, :3] @ axes[k]
+                    col = qslot[k]
+                    if types[k] == 1:
+                        d = T[:3, 3] - F[:3, 3]
+                        J[0, col] = a[1] * d[2] - a[2] * d[1]
+                        J[1, col] = a[2] * d[0] - a[0] * d[2]
+                        J[2, col] = a[0] * d[1] - a[1] * d[0]
+                        J[3, col] = a[0]
+                        J[4, col] = a[1]
+                        J[5, col] = a[2]
+                    else:
+                        J[0, col] = a[0]
+                        J[1, col] = a[1]
+                        J[2, col] = a[2]
+                child = parents[k]
+            A = J @ J.T
+            for i in range(6):
+                A[i, i] += lam2
+            dq = J.T @ np.linalg.solve(A, e)
+            for i in range(n_arm):
+                q[i] = min(max(q[i] + dq[i], lower[i]), upper[i])
+    return False, seeds[0]
 
 
 class KinematicChain:
@@ -324,25 +428,34 @@ class KinematicChain:
         """Joint positions within the limits that put ``link`` at ``T_world_link (4, 4)``, or None.
 
         Damped least squares from each seed in turn: ``dq = J^T (J J^T + lambda^2 I)^-1 e``
-        with the 6-D error ``e`` (position, rotation vector), clamped to the joint
-        limits after each step.
+        with the 6-D error ``e`` (position, rotation vector, the step capped at 0.2),
+        clamped to the joint limits after each step; one numba kernel.
         """
         T_target = np.asarray(T_world_link, dtype=np.float64)
         if T_target.shape != (4, 4):
             raise ValueError(f"T_world_link must have shape (4, 4), got {T_target.shape}")
-        lam2 = damping**2
-        for seed in seeds:
-            q = np.clip(self.check_q(seed), self.lower, self.upper)
-            for _ in range(max_iters):
-                T, J = self.jacobian(q, link)
-                e_pos = T_target[:3, 3] - T[:3, 3]
-                e_rot = so3_log(T_target[:3, :3] @ T[:3, :3].T)
-                if np.linalg.norm(e_pos) <= pos_tol and np.linalg.norm(e_rot) <= rot_tol:
-                    return q
-                e = np.concatenate([e_pos, e_rot])
-                step = np.linalg.norm(e)
-                if step > 0.2:  # keep each step in the linear regime
-                    e *= 0.2 / step
-                dq = J.T @ np.linalg.solve(J @ J.T + lam2 * np.eye(6), e)
-                q = np.clip(q + dq, self.lower, self.upper)
-        return None
+        if link not in self.link_index:
+            raise ValueError(f"no link {link!r}; links: {sorted(self.link_index)}")
+        if not seeds:
+            return None
+        seeds_arr = np.ascontiguousarray([self.check_q(s) for s in seeds], dtype=np.float64)
+        found, q = _ik_kernel(
+            seeds_arr,
+            np.ascontiguousarray(T_target),
+            self.link_index[link],
+            self.n_arm,
+            self.lower,
+            self.upper,
+            np.zeros(self.n_movable - self.n_arm),
+            self.T_world_base,
+            self._origins,
+            self._axes,
+            self._types,
+            self._parents,
+            self._qslot,
+            float(pos_tol),
+            float(rot_tol),
+            int(max_iters),
+            float(damping) ** 2,
+        )
+        return q.copy() if found else None

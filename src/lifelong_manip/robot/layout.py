@@ -11,7 +11,7 @@ Default layout (metres)::
                  |
      torso ---- o-------------------> x      pick area x 0.33..0.58, y -0.14..0.14
      (camera on |                            handoff zone around (0.36, 0, 0.30)
-      its mast) |                            target bin centred at (0.52, -0.28)
+      its mast) |                            target bin centred at (0.52, -0.34)
                  right arm (gripper) base (0.0, -0.30)
 
 The camera sits on the torso mast at about 0.6 m above the table, looking down
@@ -97,26 +97,28 @@ class SceneLayout:
     bin_center_xy : (2,) float
         Centre of the target bin on the table.
     bin_inner_size : (3,) float
-        Inner size of the bin along x, y, z (m). The default admits the cracker box
-        only lying on its long side with its thin side across the bin.
+        Inner size of the bin along x, y, z (m). The default is shallower than any
+        of the built-in objects standing up is tall, so each must lie down in it, and
+        wide enough for the parallel gripper's hand (about 0.21 m across) to place
+        an object lying down.
     bin_wall : float
         Thickness of the bin's walls and floor.
     """
 
     table_size: tuple[float, float, float] = (1.0, 1.5, 0.04)
     table_x_min: float = -0.05
-    torso_center_xy: tuple[float, float] = (-0.16, 0.0)
-    torso_size: tuple[float, float, float] = (0.18, 0.36, 1.45)
+    torso_center_xy: tuple[float, float] = (-0.42, 0.0)
+    torso_size: tuple[float, float, float] = (0.16, 0.26, 1.45)
     arm_base_left: tuple[float, float, float] = (0.0, 0.30, 0.0)
     arm_base_right: tuple[float, float, float] = (0.0, -0.30, 0.0)
     camera_eye: tuple[float, float, float] = (0.02, 0.0, 0.62)
-    camera_target: tuple[float, float, float] = (0.46, 0.0, 0.0)
+    camera_target: tuple[float, float, float] = (0.45, -0.09, 0.0)
     pick_area: Box2D = field(default_factory=lambda: Box2D(0.33, 0.58, -0.14, 0.14))
     object_margin: float = 0.06
     handoff_center: tuple[float, float, float] = (0.36, 0.0, 0.30)
     handoff_radius: float = 0.05
-    bin_center_xy: tuple[float, float] = (0.52, -0.28)
-    bin_inner_size: tuple[float, float, float] = (0.27, 0.12, 0.17)
+    bin_center_xy: tuple[float, float] = (0.52, -0.34)
+    bin_inner_size: tuple[float, float, float] = (0.27, 0.24, 0.17)
     bin_wall: float = 0.01
 
     def workspace(self, height: float = 0.45) -> tuple[np.ndarray, np.ndarray]:

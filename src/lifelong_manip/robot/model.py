@@ -25,8 +25,9 @@ __all__ = ["RobotModel"]
 
 logger = logging.getLogger(__name__)
 
-#: The Panda's usual "ready" posture, a seed of inverse kinematics.
+#: The Panda's usual "ready" posture and one with the elbow forward, seeds of IK.
 _READY = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
+_FORWARD = (0.0, 0.35, 0.0, -1.9, 0.0, 2.2, 0.785)
 _N_RANDOM_SEEDS = 6
 
 
@@ -178,8 +179,8 @@ class RobotModel:
     ) -> np.ndarray | None:
         """Joint positions that put the tool at ``T_world_tool (4, 4)``, or None.
 
-        Damped least squares from ``q_seed (7,)``, then from a "ready" posture
-        turned towards the target, the home pose and a few fixed pseudo-random
+        Damped least squares from ``q_seed (7,)``, then from an elbow-forward and
+        a "ready" posture turned towards the target, the home pose and a few fixed pseudo-random
         seeds, until the tool is within ``pos_tol`` metres and ``rot_tol``
         radians of the target with every joint inside its limits.
         """
@@ -193,9 +194,10 @@ class RobotModel:
         target_in_base = base[:3, :3].T @ (T[:3, 3] - base[:3, 3])
         if np.linalg.norm(target_in_base) > 1.3:  # beyond any Panda's reach: no search
             return None
-        ready = np.array(_READY)
-        ready[0] = np.clip(np.arctan2(target_in_base[1], target_in_base[0]), lower[0], upper[0])
-        seeds = [ready, np.asarray(spec.home, dtype=np.float64)]
+        heading = np.clip(np.arctan2(target_in_base[1], target_in_base[0]), lower[0], upper[0])
+        ready, forward = np.array(_READY), np.array(_FORWARD)
+        ready[0] = forward[0] = heading
+        seeds = [forward, ready, np.asarray(spec.home, dtype=np.float64)]
         if q_seed is not None:
             seeds.insert(0, chain.check_q(q_seed))
         rng = np.random.default_rng(0)  # fixed: the same query gives the same answer

@@ -1,10 +1,8 @@
 """The target region: the inner volume of a box-shaped bin on the table.
 
 The region an object must end up in is the bin's inner volume, from the top
-of its floor up to the rim. The default inner size (0.27 x 0.12 x 0.17 m)
-makes placement constrained: the cracker box (0.16 x 0.06 x 0.21 m) fits only
-lying on its long side with its thin side across the bin, and the bleach
-bottle only lying down along the bin.
+of its floor up to the rim. The default (0.27 x 0.24 x 0.17 m) is shallower
+than any built-in object standing up is tall: each must be laid down in it.
 """
 
 from __future__ import annotations

@@ -521,6 +521,10 @@ class TSDFVolume:
                 interior &= np.roll(u, shift, axis=axis)[1:-1, 1:-1, 1:-1]
         return self.voxel_centers(np.argwhere(inner & ~interior))
 
+    def conservative_boundary_points(self) -> np.ndarray:
+        """Object-frame centres ``(n, 3)`` of U's voxels with a 6-neighbour outside U."""
+        return self._conservative_boundary()
+
     def conservative_box(self) -> OrientedBox:
         """Minimum oriented box of U in the object frame (voxel corners included).
 

@@ -1,0 +1,148 @@
+"""Carry out a :class:`~lifelong_manip.planning.actions.TaskPlan` through the robot interface.
+
+Each action's joint paths are followed in order with frames handed to the
+caller's callback (where the pipeline tracks and fuses); the tools are switched
+where the action says. The first step that fails (a motion that is blocked, a
+seal that does not hold, a gripper that closes on nothing, an object lost on
+the way) ends the execution with its reason.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..robot.interface import DEFAULT_FPS, ActionResult, FrameCallback, MotionResult, Robot
+from .actions import ActivePerception, Handoff, Pick, Place, TaskPlan
+
+__all__ = ["ExecutionResult", "execute_plan"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class ExecutionResult:
+    """How the execution of a plan went.
+
+    Attributes
+    ----------
+    success : bool
+        Every step worked (whether the task succeeded is the judge's word).
+    reason : str
+        What failed.
+    done : list of str
+        The kinds of the actions carried out completely.
+    frames : int
+        Frames handed to the callback.
+    """
+
+    success: bool
+    reason: str = ""
+    done: list[str] = field(default_factory=list)
+    frames: int = 0
+
+    def to_dict(self) -> dict:
+        """JSON-friendly form."""
+        return {
+            "success": self.success,
+            "reason": self.reason,
+            "done": list(self.done),
+            "frames": self.frames,
+        }
+
+
+class _Failed(Exception):
+    pass
+
+
+class _Runner:
+    def __init__(self, robot: Robot, on_frame: FrameCallback | None, fps: float) -> None:
+        self.robot, self.on_frame, self.fps = robot, on_frame, fps
+        self.frames = 0
+
+    def move(self, arm: str, path: np.ndarray, what: str) -> None:
+        path = np.asarray(path, dtype=np.float64)
+        if path.size == 0:
+            return
+        result: MotionResult = self.robot.follow_path(arm, path, self.on_frame, self.fps)
+        self.frames += result.frames
+        if not result.success:
+            raise _Failed(f"{what}: {result.reason}")
+
+    def tool(self, result: ActionResult, what: str) -> None:
+        if not result.success:
+            raise _Failed(f"{what}: {result.reason}")
+
+    def grab(self, tool: str) -> None:
+        r = self.robot.suction_on() if tool == "suction" else self.robot.close_gripper()
+        self.tool(r, f"{tool} grasp")
+
+    def release(self, tool: str) -> None:
+        r = self.robot.suction_off() if tool == "suction" else self.robot.open_gripper()
+        self.tool(r, f"{tool} release")
+
+
+def _tool_of(robot: Robot, arm: str) -> str:
+    from ..robot.arms import SuctionTool
+
+    return "suction" if isinstance(robot.model.specs[arm].tool, SuctionTool) else "gripper"
+
+
+def execute_plan(
+    robot: Robot,
+    plan: TaskPlan,
+    on_frame: FrameCallback | None = None,
+    fps: float = DEFAULT_FPS,
+) -> ExecutionResult:
+    """Follow a plan's actions on a robot.
+
+    Parameters
+    ----------
+    robot : Robot
+        Any back end of the robot interface.
+    plan : TaskPlan
+    on_frame : callable, optional
+        ``on_frame(frame, state)`` for every frame captured along the way.
+    fps : float
+        Frames per second of robot time.
+
+    Returns
+    -------
+    ExecutionResult
+    """
+    if not plan.success:
+        return ExecutionResult(False, f"no plan: {plan.reason}")
+    run = _Runner(robot, on_frame, fps)
+    done: list[str] = []
+    try:
+        for action in plan.actions:
+            if isinstance(action, Pick):
+                run.move(action.arm, action.approach, "approach")
+                run.move(action.arm, action.descend, "descent to the grasp")
+                run.grab(action.tool)
+                run.move(action.arm, action.lift, "lift")
+            elif isinstance(action, ActivePerception):
+                run.move(action.arm, action.to_view, "to the camera")
+                run.move(action.arm, action.turn, "turn in front of the camera")
+            elif isinstance(action, Handoff):
+                run.move(action.giver, action.giver_path, "to the handoff zone")
+                run.move(action.taker, action.taker_approach, "taker's approach")
+                run.move(action.taker, action.taker_descend, "taker's grasp")
+                run.grab(_tool_of(robot, action.taker))
+                run.release(_tool_of(robot, action.giver))
+                run.move(action.giver, action.giver_retreat, "giver's retreat")
+                run.move(action.taker, action.taker_retreat, "taker's retreat")
+            elif isinstance(action, Place):
+                run.move(action.arm, action.to_above, "over the region")
+                run.move(action.arm, action.descend, "descent into the region")
+                run.release(_tool_of(robot, action.arm))
+                run.move(action.arm, action.retreat, "retreat")
+            else:
+                raise TypeError(f"unknown action {action!r}")
+            done.append(action.kind)
+    except _Failed as failure:
+        logger.info("execution failed: %s", failure)
+        return ExecutionResult(False, str(failure), done, run.frames)
+    return ExecutionResult(True, "", done, run.frames)

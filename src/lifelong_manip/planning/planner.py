@@ -1,0 +1,539 @@
+"""The paper's decision: pick, active perception, handoff and place, in its order.
+
+Given the object estimate Ô = S ∪ U (:class:`~lifelong_manip.planning.estimate.ObjectEstimate`)
+and the target region, :meth:`ManipulationPlanner.plan` decides:
+
+1. If no orientation of Ô's box fits the region (:func:`placements`) and part
+   of the object is unseen, **active perception**: pick the object (gripper
+   first, else suction), bring it in front of the camera and turn it 180
+   degrees about z; the caller tracks and fuses along the way and plans again
+   with the new estimate (``replan_after``).
+2. Else a **gripper** pick whose grasp also allows a placement the gripper arm
+   reaches (the paper prefers the two-finger gripper: the suction tool's
+   orientation is limited).
+3. Else a **suction** pick whose cup pose at a placement the suction arm reaches
+   within its tilt limit.
+4. Else, if a suction pick exists, a **handoff** to the gripper arm in the handoff
+   zone, then a gripper placement.
+5. Else the task fails, with its reason.
+
+Every candidate is checked with the robot's own model only: inverse kinematics
+(pre-grasp 10 cm back along the approach, grasp, lift; above the region,
+release), the sphere collision model against the static cell, the other arm,
+the object on the table (U's boundary) and the held object (U moving with the
+tool), and motion plans on the PRM* roadmaps (:mod:`lifelong_manip.planning.motion`).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry.camera import CameraModel
+from ..geometry.se3 import invert_transform, rotation_about_axis
+from ..robot.arms import ParallelGripper, RobotState, SuctionTool
+from ..robot.cell import StaticCell
+from ..robot.model import RobotModel
+from .actions import ActivePerception, Handoff, Pick, Place, TaskPlan
+from .collision import AttachedObject, CollisionModel
+from .estimate import ObjectEstimate
+from .grasps import GraspConfig, antipodal_grasps, gripper_boxes
+from .motion import MotionPlanner
+from .placement import Placement, placements
+from .suction import suction_points
+
+__all__ = ["ManipulationPlanner", "PlannerConfig"]
+
+logger = logging.getLogger(__name__)
+
+_Z = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Parameters of the decision (metres, radians).
+
+    Attributes
+    ----------
+    pregrasp : float
+        Distance back along the approach before a grasp (the issue's 10 cm).
+    lift : float
+        Height the object is lifted after a pick.
+    above : float
+        Height above the release pose where the descent into the region starts.
+    max_grasps, max_suction : int
+        Candidates tried, best first.
+    suction_yaws : int
+        Cup rotations tried about its axis per suction point.
+    min_down : float
+        A placing tool's approach must point at least this much down (-z component).
+    view_height : float
+        Height of the tool at the active-perception pose, above the handoff centre.
+    turn_steps : int
+        Waypoints of the 180-degree turn.
+    max_edges : int
+        A motion query gives up after checking this many roadmap edges.
+    """
+
+    pregrasp: float = 0.10
+    lift: float = 0.12
+    above: float = 0.10
+    max_grasps: int = 24
+    max_suction: int = 8
+    suction_yaws: int = 4
+    min_down: float = 0.5
+    view_height: float = 0.05
+    turn_steps: int = 8
+    max_edges: int = 400
+
+
+@dataclass
+class _Pick:
+    arm: str
+    tool: str
+    T_obj_tool: np.ndarray
+    T_world_tool: np.ndarray
+    q_pre: np.ndarray
+    q_grasp: np.ndarray
+    q_lift: np.ndarray
+
+
+def _translate(T: np.ndarray, d: np.ndarray) -> np.ndarray:
+    out = T.copy()
+    out[:3, 3] = out[:3, 3] + d
+    return out
+
+
+class ManipulationPlanner:
+    """Decides and plans one constrained placement task.
+
+    Parameters
+    ----------
+    model : RobotModel
+    cell : StaticCell
+    camera : CameraModel
+    motion : MotionPlanner, optional
+        Built (and its roadmaps loaded or built) if not given.
+    config : PlannerConfig, optional
+    """
+
+    def __init__(
+        self,
+        model: RobotModel,
+        cell: StaticCell,
+        camera: CameraModel,
+        motion: MotionPlanner | None = None,
+        config: PlannerConfig | None = None,
+    ) -> None:
+        self.model = model
+        self.cell = cell
+        self.camera = camera
+        self.config = config or PlannerConfig()
+        self.motion = motion or MotionPlanner(model, cell, camera)
+        self.collision: CollisionModel = self.motion.collision
+        self.fine = CollisionModel(model, cell, margin=0.002)
+        self.gripper_arm = next(
+            a for a, s in model.specs.items() if isinstance(s.tool, ParallelGripper)
+        )
+        self.suction_arm = next(
+            a for a, s in model.specs.items() if isinstance(s.tool, SuctionTool)
+        )
+        self.home = {a: np.asarray(s.home, dtype=np.float64) for a, s in model.specs.items()}
+        self._fails: Counter = Counter()
+        self._grasps: tuple | None = None
+
+    def _no(self, why: str) -> None:
+        """Count why a candidate was dropped (reported when the task fails)."""
+        self._fails[why] += 1
+        return None
+
+    # ------------------------------------------------------------ helpers
+    def _ik(self, arm: str, T: np.ndarray, seed: np.ndarray | None) -> np.ndarray | None:
+        return self.model.inverse_kinematics(arm, T, q_seed=seed, max_iters=80)
+
+    def _attached(self, arm: str, est: ObjectEstimate, T_world_tool: np.ndarray) -> AttachedObject:
+        T_tool_obj = invert_transform(T_world_tool) @ est.T_world_obj
+        pts = est.shell @ T_tool_obj[:3, :3].T + T_tool_obj[:3, 3]
+        return AttachedObject(arm, pts)
+
+    def _gripper_clear_of_table(self, T_world_tool: np.ndarray) -> bool:
+        for lo, hi in gripper_boxes(self.model.specs[self.gripper_arm].tool, 0.08):
+            corners = np.array(
+                [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+            )
+            world = corners @ T_world_tool[:3, :3].T + T_world_tool[:3, 3]
+            if world[:, 2].min() < 0.004:
+                return False
+        return True
+
+    def _grasps_of(self, est: ObjectEstimate) -> list:
+        """Antipodal grasps of an estimate (object frame, so computed once per estimate)."""
+        down = est.T_world_obj[:3, :3].T @ -_Z  # world down in the object frame
+        key = (id(est.surface), *np.round(down, 3))
+        if self._grasps is None or self._grasps[0] != key:
+            tool = self.model.specs[self.gripper_arm].tool
+            self._grasps = (key, antipodal_grasps(est, tool, GraspConfig(), toward=down))
+        return self._grasps[1]
+
+    def _pick_poses(self, est: ObjectEstimate, tool: str) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Candidate ``(T_obj_tool, T_world_tool)`` for one tool, best first."""
+        cfg = self.config
+        out = []
+        if tool == "gripper":
+            grasps = self._grasps_of(est)
+            scored = []
+            for g in grasps:
+                T = est.T_world_obj @ g.T_obj_tool
+                down = -T[2, 2]  # approach from above is preferred
+                if down < -0.2 or not self._gripper_clear_of_table(T):
+                    continue
+                scored.append((g.quality + 0.5 * down, g.T_obj_tool, T))
+            scored.sort(key=lambda s: -s[0])
+            out = [(a, b) for _, a, b in scored[: cfg.max_grasps]]
+        else:
+            tool_spec: SuctionTool = self.model.specs[self.suction_arm].tool
+            for s in suction_points(est, tool_spec)[: cfg.max_suction]:
+                for k in range(cfg.suction_yaws):
+                    T_obj_tool = s.T_obj_tool(2 * np.pi * k / cfg.suction_yaws)
+                    T = est.T_world_obj @ T_obj_tool
+                    if tool_spec.orientation_feasible(T):
+                        out.append((T_obj_tool, T))
+        return out
+
+    def _pick(
+        self, est: ObjectEstimate, arm: str, tool: str, T_obj_tool, T, q_from
+    ) -> _Pick | None:
+        cfg = self.config
+        q_grasp = self._ik(arm, T, q_from)
+        if q_grasp is None:
+            return self._no(f"{tool} grasp out of reach")
+        q_pre = self._ik(arm, _translate(T, -cfg.pregrasp * T[:3, 2]), q_grasp)
+        q_lift = self._ik(arm, _translate(T, cfg.lift * _Z), q_grasp)
+        if q_pre is None or q_lift is None:
+            return self._no(f"{tool} pre-grasp or lift out of reach")
+        obstacles = est.world_shell()
+        if self.collision.in_collision(arm, q_pre, obstacles=obstacles):
+            return self._no(f"{tool} pre-grasp in collision")
+        if not self.fine.segment_free(
+            arm, q_pre, q_grasp, obstacles=obstacles, ignore_tool_obstacles=True
+        ):
+            return self._no(f"{tool} approach to the grasp in collision")
+        attached = self._attached(arm, est, T)
+        if self.collision.in_collision(arm, q_lift, attached=attached):
+            return self._no(f"{tool} lift in collision")
+        if not self.fine.segment_free(arm, q_grasp, q_lift):
+            return self._no(f"{tool} lift path in collision")
+        return _Pick(arm, tool, T_obj_tool, T, q_pre, q_grasp, q_lift)
+
+    def _place(
+        self, est_at_pick: ObjectEstimate, arm: str, T_obj_tool: np.ndarray, q_from, pl: Placement
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """Joint positions above and at the release pose, or None."""
+        cfg = self.config
+        T = pl.T_world_obj @ T_obj_tool
+        if -T[2, 2] < cfg.min_down:
+            return self._no("the tool would not point down at the placement")
+        tool = self.model.specs[arm].tool
+        if isinstance(tool, SuctionTool) and not tool.orientation_feasible(T):
+            return self._no("the cup would tilt beyond its limit at the placement")
+        q_place = self._ik(arm, T, q_from)
+        if q_place is None:
+            return self._no(f"placement out of the {arm} arm's reach")
+        q_above = self._ik(arm, _translate(T, cfg.above * _Z), q_place)
+        if q_above is None:
+            return self._no(f"the pose above the placement out of the {arm} arm's reach")
+        attached = self._attached(arm, est_at_pick.moved(pl.T_world_obj), T)
+        if self.collision.in_collision(arm, q_above, attached=attached):
+            return self._no(
+                "above the placement in collision: "
+                + str(self.collision.why(arm, q_above, attached=attached)).split(" (point")[0]
+            )
+        if not self.fine.segment_free(arm, q_above, q_place, attached=attached):
+            return self._no("the descent into the region in collision")
+        return q_above, q_place
+
+    def _path(self, arm, q_a, q_b, **kw) -> np.ndarray | None:
+        plan = self.motion.plan(arm, q_a, q_b, max_edges=self.config.max_edges, **kw)
+        if not plan.success:
+            return self._no(f"no motion: {plan.reason}")
+        return plan.path
+
+    def _finish_place(
+        self, est: ObjectEstimate, arm: str, T_obj_tool, q_from, pl, q_above, q_place, other_q=None
+    ) -> Place | None:
+        attached = self._attached(arm, est.moved(pl.T_world_obj), pl.T_world_obj @ T_obj_tool)
+        to_above = self._path(arm, q_from, q_above, attached=attached, other_q=other_q)
+        if to_above is None:
+            return None
+        back = self._path(arm, q_above, self.home[arm], other_q=other_q)
+        if back is None:
+            return None
+        return Place(
+            arm,
+            pl.index,
+            pl.T_world_obj,
+            to_above,
+            q_place[None],
+            np.vstack([q_above[None], back]),
+        )
+
+    def _as_pick(self, est: ObjectEstimate, p: _Pick, q_start: np.ndarray) -> Pick | None:
+        approach = self._path(p.arm, q_start, p.q_pre, obstacles=est.world_shell())
+        if approach is None:
+            return None
+        return Pick(
+            p.arm, p.tool, p.T_obj_tool, p.T_world_tool, approach, p.q_grasp[None], p.q_lift[None]
+        )
+
+    # ----------------------------------------------------------- decision
+    def plan(self, estimate: ObjectEstimate, state: RobotState | None = None) -> TaskPlan:
+        """Plan the task for an object on the table.
+
+        Parameters
+        ----------
+        estimate : ObjectEstimate
+            Ô at its estimated pose.
+        state : RobotState, optional
+            Where the arms are (default: home).
+
+        Returns
+        -------
+        TaskPlan
+            Never raises for an infeasible task: ``success`` is False with the reason.
+        """
+        t0 = time.perf_counter()
+        self._fails = Counter()
+        plan = self._plan(estimate, state)
+        if not plan.success and self._fails:
+            top = "; ".join(f"{n} x {why}" for why, n in self._fails.most_common(4))
+            plan.reason = f"{plan.reason} ({top})"
+        plan.time_s = time.perf_counter() - t0
+        logger.info("%s (%.2f s)", plan, plan.time_s)
+        return plan
+
+    def _plan(self, est: ObjectEstimate, state: RobotState | None) -> TaskPlan:
+        if est.empty:
+            return TaskPlan(False, reason="the object estimate is empty or degenerate")
+        q0 = {
+            a: (self.home[a] if state is None else np.asarray(state.joints[a])) for a in self.home
+        }
+        fits = placements(est, self.cell.region)
+        g_arm, s_arm = self.gripper_arm, self.suction_arm
+        picks: dict[tuple[str, bool], list[_Pick]] = {}
+
+        def placeable(arm: str, T_obj_tool: np.ndarray) -> bool:
+            tool_spec = self.model.specs[arm].tool
+            for pl in fits:
+                T = pl.T_world_obj @ T_obj_tool
+                if -T[2, 2] < self.config.min_down:
+                    continue
+                if isinstance(tool_spec, SuctionTool) and not tool_spec.orientation_feasible(T):
+                    continue
+                return True
+            return False
+
+        def pick_list(tool: str, limit: int, for_place: bool) -> list[_Pick]:
+            arm = g_arm if tool == "gripper" else s_arm
+            key = (tool, for_place)
+            if key in picks:
+                return picks[key]
+            found = picks[key] = []
+            for T_obj_tool, T in self._pick_poses(est, tool):
+                if for_place and not placeable(arm, T_obj_tool):
+                    continue
+                p = self._pick(est, arm, tool, T_obj_tool, T, q0[arm])
+                if p is not None:
+                    found.append(p)
+                    if len(found) >= limit:
+                        break
+            return found
+
+        if not fits and est.complete:
+            return TaskPlan(False, reason="no placement fits the object in any orientation")
+        if not fits:
+            for tool in ("gripper", "suction"):
+                for p in pick_list(tool, 3, False):
+                    ap = self._active_perception(est, p)
+                    pick = self._as_pick(est, p, q0[p.arm]) if ap is not None else None
+                    if pick is not None:
+                        return TaskPlan(
+                            True,
+                            [pick, ap],
+                            reason="no placement fits the object's estimate",
+                            replan_after=True,
+                        )
+            return TaskPlan(
+                False, reason="no placement fits the estimate and no pick allows active perception"
+            )
+        # 2. gripper pick + gripper place
+        for p in pick_list("gripper", 6, True):
+            for pl in fits:
+                place = self._place(est, g_arm, p.T_obj_tool, p.q_lift, pl)
+                if place is None:
+                    continue
+                pick = self._as_pick(est, p, q0[g_arm])
+                fin = pick and self._finish_place(est, g_arm, p.T_obj_tool, p.q_lift, pl, *place)
+                if fin:
+                    return TaskPlan(True, [pick, fin])
+        # 3. suction pick + suction place
+        for p in pick_list("suction", 6, True):
+            for pl in fits:
+                place = self._place(est, s_arm, p.T_obj_tool, p.q_lift, pl)
+                if place is None:
+                    continue
+                pick = self._as_pick(est, p, q0[s_arm])
+                fin = pick and self._finish_place(est, s_arm, p.T_obj_tool, p.q_lift, pl, *place)
+                if fin:
+                    return TaskPlan(True, [pick, fin])
+        # 4. suction pick, handoff, gripper place
+        suction = pick_list("suction", 4, False)
+        for p in suction:
+            steps = self._handoff(est, p, fits)
+            if steps is not None:
+                pick = self._as_pick(est, p, q0[s_arm])
+                if pick is not None:
+                    return TaskPlan(True, [pick, *steps])
+        if not pick_list("gripper", 1, False) and not suction:
+            return TaskPlan(False, reason="no grasp or suction point can be reached")
+        return TaskPlan(False, reason="no placement can be reached with any pick, nor by a handoff")
+
+    # -------------------------------------------------- active perception
+    def _active_perception(self, est: ObjectEstimate, p: _Pick) -> ActivePerception | None:
+        cfg = self.config
+        view = np.asarray(self.cell.layout.handoff_center, dtype=np.float64)
+        T_lift = _translate(p.T_world_tool, cfg.lift * _Z)
+        # Keep the tool's orientation; the object's centre goes to the view point.
+        centre = (est.T_world_obj @ np.append(est.box.T_world_box[:3, 3], 1.0))[:3]
+        offset = T_lift[:3, 3] - (centre + cfg.lift * _Z)
+        T_view = T_lift.copy()
+        T_view[:3, 3] = view + offset + cfg.view_height * _Z
+        q_view = self._ik(p.arm, T_view, p.q_lift)
+        if q_view is None:
+            return None
+        attached = self._attached(p.arm, est, p.T_world_tool)
+        path = self._path(p.arm, p.q_lift, q_view, attached=attached)
+        if path is None:
+            return None
+        for sign in (1.0, -1.0):
+            turn, q = [], q_view
+            for k in range(1, cfg.turn_steps + 1):
+                a = sign * np.pi * k / cfg.turn_steps
+                Rz = np.eye(4)
+                Rz[:3, :3] = rotation_about_axis(_Z, a)
+                pivot = T_view[:3, 3] - offset
+                T_k = _translate(Rz, pivot - Rz[:3, :3] @ pivot) @ T_view
+                q = self._ik(p.arm, T_k, q)
+                if q is None or self.collision.in_collision(p.arm, q, attached=attached):
+                    break
+                turn.append(q)
+            if len(turn) == cfg.turn_steps:
+                return ActivePerception(
+                    p.arm, np.vstack([p.q_lift[None], path]), np.array(turn), sign * np.pi
+                )
+        return None
+
+    # ------------------------------------------------------------ handoff
+    def _handoff(self, est: ObjectEstimate, p: _Pick, fits: list[Placement]) -> list | None:
+        cfg = self.config
+        giver, taker = p.arm, self.gripper_arm
+        centre = np.asarray(self.cell.layout.handoff_center, dtype=np.float64)
+        T_tool_obj = invert_transform(p.T_obj_tool)
+        for yaw in np.linspace(0, 2 * np.pi, 4, endpoint=False):
+            T_give = p.T_world_tool.copy()
+            T_give[:3, :3] = rotation_about_axis(_Z, yaw) @ T_give[:3, :3]
+            T_give[:3, 3] = centre + np.array([0.0, 0.0, 0.10])
+            q_give = self._ik(giver, T_give, p.q_lift)
+            if q_give is None:
+                self._no("handoff pose out of the giver's reach")
+                continue
+            est_h = est.moved(T_give @ T_tool_obj)
+            att_g = self._attached(giver, est_h, T_give)
+            if self.collision.in_collision(giver, q_give, attached=att_g):
+                self._no("giver at the handoff pose in collision")
+                continue
+            giver_path = self._path(giver, p.q_lift, q_give, attached=att_g)
+            if giver_path is None:
+                continue
+            takes = self._pick_poses_in_hand(est_h, T_give)
+            if not takes:
+                self._no("no gripper grasp of the object in the giver's hand")
+            for T_obj_tool_r, T_take in takes:
+                q_take = self._ik(taker, T_take, None)
+                if q_take is None:
+                    self._no("taker's grasp out of reach")
+                    continue
+                q_pre = self._ik(taker, _translate(T_take, -cfg.pregrasp * T_take[:3, 2]), q_take)
+                if q_pre is None:
+                    self._no("taker's pre-grasp out of reach")
+                    continue
+                if self.collision.in_collision(
+                    taker, q_pre, other_q=q_give, obstacles=est_h.world_shell()
+                ) or not self.fine.segment_free(
+                    taker,
+                    q_pre,
+                    q_take,
+                    other_q=q_give,
+                    obstacles=est_h.world_shell(),
+                    ignore_tool_obstacles=True,
+                ):
+                    self._no("taker's approach in collision")
+                    continue
+                for pl in fits:
+                    place = self._place(est_h, taker, T_obj_tool_r, q_take, pl)
+                    if place is None:
+                        continue
+                    approach = self._path(
+                        taker,
+                        self.home[taker],
+                        q_pre,
+                        other_q=q_give,
+                        obstacles=est_h.world_shell(),
+                    )
+                    q_up = self._ik(giver, _translate(T_give, 0.06 * _Z), q_give)
+                    if approach is None or q_up is None:
+                        continue
+                    give_back = self._path(giver, q_up, self.home[giver], other_q=q_take)
+                    if give_back is None:
+                        continue
+                    att_t = self._attached(taker, est_h, T_take)
+                    fin = self._finish_place(
+                        est_h, taker, T_obj_tool_r, q_take, pl, *place, other_q=self.home[giver]
+                    )
+                    if fin is None:
+                        continue
+                    del att_t
+                    hand = Handoff(
+                        giver,
+                        taker,
+                        T_obj_tool_r,
+                        np.vstack([p.q_lift[None], giver_path]),
+                        approach,
+                        q_take[None],
+                        np.vstack([q_up[None], give_back]),
+                        np.zeros((0, 7)),
+                    )
+                    return [hand, fin]
+        return None
+
+    def _pick_poses_in_hand(
+        self, est: ObjectEstimate, T_world_giver: np.ndarray
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Gripper grasps of an object held in the air, best first.
+
+        Not from below; ranked by quality plus twice the distance (m) of the grasp
+        centre from the giver's tool, so that the fingers keep clear of it.
+        """
+        scored = []
+        for g in self._grasps_of(est):
+            T = est.T_world_obj @ g.T_obj_tool
+            if T[2, 2] > 0.3:  # not from below
+                continue
+            centre = T[:3, 3] - 0.012 * T[:3, 2]
+            away = np.linalg.norm(centre - T_world_giver[:3, 3])
+            scored.append((g.quality + 2.0 * away, g.T_obj_tool, T))
+        scored.sort(key=lambda s: -s[0])
+        return [(a, b) for _, a, b in scored[: self.config.max_grasps]]

@@ -1,0 +1,135 @@
+"""Suction points on the observed surface S.
+
+As in the paper, a suction point is a point of S (never of U alone) whose unit
+normal is near the global z axis, ``|N_z| > 0.8``; as the cup comes from above
+(its tilt limit), only upward normals (``N_z > 0.8``) can be reached. A point
+is kept when the cup can seal there: every surface point within the cup's
+radius lies within ``flatness`` of the tangent plane, and the disc is covered
+out to its rim (a surface point within ``rim_gap`` of each of eight rim points).
+Points are ranked by their distance from the centre of their surface patch
+(the candidates at the same height and facing, grouped), nearest first.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..robot.arms import SuctionTool
+from .estimate import ObjectEstimate
+
+__all__ = ["SuctionConfig", "SuctionPoint", "suction_points"]
+
+
+@dataclass(frozen=True)
+class SuctionConfig:
+    """Parameters of the suction point search (metres).
+
+    Attributes
+    ----------
+    min_nz : float
+        Smallest world-z component of the normal (the paper's 0.8).
+    flatness : float
+        Largest distance of a disc point from the tangent plane.
+    rim_gap : float
+        Largest distance from a rim point of the disc to the nearest surface point.
+    max_candidates : int
+        At most this many candidates are tested (evenly spread).
+    """
+
+    min_nz: float = 0.8
+    flatness: float = 0.003
+    rim_gap: float = 0.004
+    max_candidates: int = 600
+
+
+@dataclass(frozen=True)
+class SuctionPoint:
+    """A point where the cup seals, in the object frame.
+
+    Attributes
+    ----------
+    point : (3,) float64
+    normal : (3,) float64
+        Unit outward surface normal.
+    distance : float
+        Distance from the centre of its surface patch (m), the ranking.
+    """
+
+    point: np.ndarray
+    normal: np.ndarray
+    distance: float
+
+    def T_obj_tool(self, yaw: float = 0.0) -> np.ndarray:
+        """Cup pose in the object frame: lip at the point, +z into the surface, turned ``yaw``."""
+        z = -self.normal
+        helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        x = helper - (helper @ z) * z
+        x /= np.linalg.norm(x)
+        y = np.cross(z, x)
+        c, s = np.cos(yaw), np.sin(yaw)
+        x, y = c * x + s * y, -s * x + c * y
+        T = np.eye(4)
+        T[:3, :3] = np.stack([x, y, z], axis=1)
+        T[:3, 3] = self.point
+        return T
+
+    def to_dict(self) -> dict:
+        """JSON-friendly form."""
+        return {
+            "point": self.point.tolist(),
+            "normal": self.normal.tolist(),
+            "distance": self.distance,
+        }
+
+
+def suction_points(
+    estimate: ObjectEstimate,
+    tool: SuctionTool | None = None,
+    config: SuctionConfig | None = None,
+) -> list[SuctionPoint]:
+    """Sealable suction points of S at the estimate's pose, best first (object frame)."""
+    tool = tool or SuctionTool()
+    cfg = config or SuctionConfig()
+    S, N = estimate.surface, estimate.normals
+    if len(S) == 0:
+        return []
+    R = estimate.T_world_obj[:3, :3]
+    nz = (N @ R.T)[:, 2]
+    cand = np.flatnonzero(nz > cfg.min_nz)
+    if len(cand) == 0:
+        return []
+    if len(cand) > cfg.max_candidates:
+        cand = cand[np.linspace(0, len(cand) - 1, cfg.max_candidates).astype(int)]
+    tree = cKDTree(S)
+    r = tool.radius
+    angles = np.linspace(0, 2 * np.pi, 8, endpoint=False)
+    kept = []
+    for i in cand:
+        p, n = S[i], N[i]
+        near = np.asarray(tree.query_ball_point(p, r))
+        if np.any(np.abs((S[near] - p) @ n) > cfg.flatness):
+            continue
+        a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        a /= np.linalg.norm(a)
+        b = np.cross(n, a)
+        rim = p + r * (np.cos(angles)[:, None] * a + np.sin(angles)[:, None] * b)
+        gap, _ = tree.query(rim)
+        if np.all(gap <= cfg.rim_gap):
+            kept.append(i)
+    if not kept:
+        return []
+    kept = np.asarray(kept)
+    # Patches: candidates at the same height (world z, 5 mm) with the same facing.
+    world = S[kept] @ R.T
+    keys = np.round(world[:, 2] / 0.005).astype(int)
+    out = []
+    for key in np.unique(keys):
+        members = kept[keys == key]
+        centre = S[members].mean(axis=0)
+        for i in members:
+            out.append(SuctionPoint(S[i].copy(), N[i].copy(), float(np.linalg.norm(S[i] - centre))))
+    out.sort(key=lambda s: s.distance)
+    return out

@@ -1,0 +1,99 @@
+"""Grasps, suction points and placements on shapes whose answers are known."""
+
+import numpy as np
+import trimesh
+
+from lifelong_manip.geometry.se3 import rotation_about_axis
+from lifelong_manip.planning.estimate import ObjectEstimate, grid_subsample
+from lifelong_manip.planning.grasps import antipodal_grasps
+from lifelong_manip.planning.placement import axis_rotations, placements
+from lifelong_manip.planning.suction import suction_points
+from lifelong_manip.robot import ParallelGripper, SceneLayout, TargetRegion
+
+
+def _box(extents, T=None):
+    return ObjectEstimate.from_mesh(trimesh.creation.box(extents), np.eye(4) if T is None else T)
+
+
+def test_suction_points_lie_on_the_top_face_only():
+    est = _box((0.10, 0.06, 0.04))
+    pts = suction_points(est)
+    assert len(pts) > 20
+    tops = np.array([s.point for s in pts])
+    np.testing.assert_allclose(tops[:, 2], 0.02, atol=1e-6)
+    # The cup's disc (radius 18 mm) stays on the face: no point nearer the edge than that.
+    assert np.all(np.abs(tops[:, 0]) <= 0.05 - 0.017) and np.all(np.abs(tops[:, 1]) <= 0.03 - 0.017)
+    # Ranked by distance from the face's centre.
+    d = [s.distance for s in pts]
+    assert d == sorted(d) and np.linalg.norm(tops[0, :2]) < 0.01
+    # Turned on its side, the former top is a side: the points move to the new top face.
+    T = np.eye(4)
+    T[:3, :3] = rotation_about_axis(np.array([1.0, 0.0, 0.0]), np.pi / 2)
+    side = suction_points(_box((0.10, 0.06, 0.04), T))
+    normals_world = np.array([T[:3, :3] @ s.normal for s in side])
+    assert len(side) > 0 and np.all(normals_world[:, 2] > 0.99)
+
+
+def test_no_suction_point_on_a_surface_too_small_for_the_cup():
+    assert suction_points(_box((0.03, 0.03, 0.10))) == []
+
+
+def test_antipodal_grasps_on_a_box_close_across_its_narrow_sides():
+    est = _box((0.16, 0.05, 0.20))
+    grasps = antipodal_grasps(est, rng=np.random.default_rng(0))
+    assert len(grasps) > 10
+    widths = np.array([g.width for g in grasps])
+    # Only the 5 cm thickness fits in the 8 cm gripper: every grasp spans it.
+    np.testing.assert_allclose(widths, 0.05, atol=2e-3)
+    for g in grasps[:10]:
+        y = g.T_obj_tool[:3, 1]
+        assert abs(y[1]) > 0.99  # the fingers close along the box's y axis
+    q = [g.quality for g in grasps]
+    assert q == sorted(q, reverse=True)
+
+
+def test_no_grasp_on_a_box_wider_than_the_gripper():
+    assert antipodal_grasps(_box((0.12, 0.10, 0.09))) == []
+
+
+def test_a_grasp_that_would_put_the_palm_into_the_object_is_refused():
+    gripper = ParallelGripper()
+    est = _box((0.30, 0.04, 0.30))  # a wide plate: fingers can only reach its rim
+    grasps = antipodal_grasps(est, gripper)
+    for g in grasps:
+        centre = g.T_obj_tool[:3, 3] - 0.012 * g.T_obj_tool[:3, 2]
+        # the grasp centre is within finger reach of the plate's edge
+        assert np.max(np.abs(centre[[0, 2]])) > 0.15 - 0.06
+
+
+def test_the_24_rotations_are_proper_and_distinct():
+    R = axis_rotations()
+    assert R.shape == (24, 3, 3)
+    np.testing.assert_allclose(np.linalg.det(R), 1.0)
+    assert len({tuple(r.ravel()) for r in R}) == 24
+
+
+def test_a_box_that_fits_one_way_gets_exactly_the_fitting_orientations():
+    region = TargetRegion.from_layout(SceneLayout())  # inner 0.27 x 0.12 x 0.17
+    est = _box((0.16, 0.06, 0.21))  # fits one way: 0.21 along the bin, 0.16 up
+    found = placements(est, region)
+    expected = [
+        k
+        for k, R in enumerate(axis_rotations())
+        if np.all(np.abs(R) @ est.box.extents <= region.inner_size - 0.008)
+    ]
+    assert sorted(p.index for p in found) == expected and len(expected) > 0
+    for p in found:
+        size = np.abs(p.R_region_box) @ est.box.extents
+        np.testing.assert_allclose(size, [0.21, 0.06, 0.16], atol=1e-6)
+        corners = trimesh.creation.box((0.16, 0.06, 0.21)).vertices
+        world = corners @ p.T_world_obj[:3, :3].T + p.T_world_obj[:3, 3]
+        assert region.contains(world).all()
+    assert placements(_box((0.30, 0.30, 0.30)), region) == []
+
+
+def test_grid_subsample_keeps_one_point_per_cell():
+    pts = np.random.default_rng(0).uniform(0, 0.1, (5000, 3))
+    sub = grid_subsample(pts, 0.02)
+    assert len(sub) == 125
+    assert len(np.unique(np.floor(sub / 0.02), axis=0)) == 125

@@ -1,0 +1,104 @@
+"""The decision and its execution: a planned pick and place succeeds in simulation."""
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from lifelong_manip.planning import (
+    ManipulationPlanner,
+    MotionPlanner,
+    ObjectEstimate,
+    RoadmapConfig,
+    execute_plan,
+)
+from lifelong_manip.robot import SceneLayout, StaticCell
+from lifelong_manip.sim.backend import SimRobot
+from lifelong_manip.sim.objects import builtin_object
+from lifelong_manip.sim.tasks import Task
+from lifelong_manip.sim.world import SimWorld
+
+
+@pytest.fixture(scope="module")
+def world():
+    w = SimWorld()
+    yield w
+    w.close()
+
+
+@pytest.fixture(scope="module")
+def planner(world, tmp_path_factory):
+    robot = SimRobot(world, np.random.default_rng(0))
+    motion = MotionPlanner(
+        robot.model,
+        world.cell,
+        world.camera,
+        cache_dir=tmp_path_factory.mktemp("roadmaps"),
+        config=RoadmapConfig(n_nodes=250, seed=0),
+    )
+    return ManipulationPlanner(robot.model, world.cell, world.camera, motion=motion)
+
+
+def _reset(world):
+    for arm, spec in world.robot.specs.items():
+        world.robot.reset_joint_positions(arm, spec.home)
+    world.robot.reset_gripper_opening(0.08)
+
+
+def test_a_planned_pick_and_place_of_a_box_succeeds(world, planner):
+    _reset(world)
+    asset = builtin_object("sugar_box")
+    body = world.setup_task(Task(0, "sugar_box", 2, 0.3, (0.45, 0.0)), asset)
+    world.judge.start_task(body)
+    est = ObjectEstimate.from_mesh(asset.mesh, world.judge.object_pose(body))  # the oracle model
+    robot = SimRobot(world, np.random.default_rng(1), model=planner.model)
+    plan = planner.plan(est, robot.joint_states())
+    assert plan.success, plan.reason
+    assert plan.kinds[0] == "pick" and plan.kinds[-1] == "place"
+    json.dumps(plan.to_dict())  # every step is data
+    assert "pick with the" in str(plan)
+    result = execute_plan(robot, plan)
+    world.settle()
+    verdict = world.judge.verdict()
+    assert result.success, result.reason
+    assert verdict.success, verdict.reason
+
+
+def test_an_object_too_big_for_the_region_fails_cleanly(planner):
+    est = ObjectEstimate.from_mesh(trimesh.creation.box((0.3, 0.3, 0.3)), _on_table(0.15))
+    plan = planner.plan(est)
+    assert not plan.success
+    assert plan.reason
+
+
+def test_an_object_out_of_reach_fails_cleanly(planner):
+    T = _on_table(0.03)
+    T[:2, 3] = (1.6, 0.0)
+    plan = planner.plan(ObjectEstimate.from_mesh(trimesh.creation.box((0.1, 0.05, 0.06)), T))
+    assert not plan.success and "reach" in plan.reason
+
+
+def test_an_empty_estimate_fails_cleanly(planner):
+    box = ObjectEstimate.from_mesh(trimesh.creation.box((0.1, 0.05, 0.06)), _on_table(0.03))
+    empty = ObjectEstimate(
+        np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), box.box, box.T_world_obj, 0.0
+    )
+    plan = planner.plan(empty)
+    assert not plan.success and "empty" in plan.reason
+
+
+def test_a_region_too_small_for_the_object_in_every_orientation(world):
+    from dataclasses import replace
+
+    small = StaticCell.from_layout(replace(SceneLayout(), bin_inner_size=(0.05, 0.05, 0.05)))
+    from lifelong_manip.planning.placement import placements
+
+    est = ObjectEstimate.from_mesh(trimesh.creation.box((0.1, 0.06, 0.04)), _on_table(0.02))
+    assert placements(est, small.region) == []
+
+
+def _on_table(z):
+    T = np.eye(4)
+    T[:3, 3] = (0.45, 0.0, z)
+    return T
