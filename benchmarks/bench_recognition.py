@@ -60,6 +60,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from lifelong_manip.experiments import object_folders, render_object_recording, render_recording
 from lifelong_manip.recognition import (
@@ -75,6 +76,7 @@ from lifelong_manip.recognition import (
     save_recording,
     score_grid,
 )
+from lifelong_manip.recognition.shape_color import default_color
 
 CAL_DELTAS = np.round(np.arange(0.02, 0.1201, 0.01), 4)
 COMPARE_DELTAS = np.round(np.arange(0.02, 0.1601, 0.02), 4)
@@ -208,16 +210,18 @@ def candidates() -> dict:
         "lab_hist (previous default)": LabHistogramExtractor(),
         "color_texture": ColorTextureExtractor(),
         "hue_hist": HueHistogramExtractor(),
+        "hue_hist + lab_hist 5x5 (default colour)": default_color(),
+        "hue_hist + silhouette + size": ColorShapeSizeExtractor(color=HueHistogramExtractor()),
         "lab_hist + silhouette + size": ColorShapeSizeExtractor(
             weights=(1.0, 0.4, 0.6, 0.0), color=LabHistogramExtractor()
         ),
-        "hue + silhouette": ColorShapeSizeExtractor(weights=(1.0, 0.6, 0.0, 0.0)),
-        "hue + size": ColorShapeSizeExtractor(weights=(1.0, 0.0, 0.8, 0.0)),
-        "hue + silhouette + size (default)": ColorShapeSizeExtractor(),
-        "hue + silhouette + size + LBP": ColorShapeSizeExtractor(
+        "colour + silhouette": ColorShapeSizeExtractor(weights=(1.0, 0.6, 0.0, 0.0)),
+        "colour + size": ColorShapeSizeExtractor(weights=(1.0, 0.0, 0.8, 0.0)),
+        "colour + silhouette + size (default)": ColorShapeSizeExtractor(),
+        "colour + silhouette + size + LBP": ColorShapeSizeExtractor(
             weights=(*ColorShapeSizeExtractor().weights[:3], 0.4)
         ),
-        "hue + silhouette + size, soft bins": ColorShapeSizeExtractor(
+        "colour + silhouette + size, soft bins": ColorShapeSizeExtractor(
             silhouette=("elongation", "solidity", "circularity", "rectangularity"),
             extents=("sqrt_area", "length", "width"),
             shape_scales=None,
@@ -227,6 +231,14 @@ def candidates() -> dict:
 
 
 def main() -> None:
+    # the replays cluster small batches: one thread each is fastest (and no oversubscription);
+    # the query speed is measured with the default threads
+    with threadpool_limits(1):
+        state = replays()
+    timing(*state)
+
+
+def replays():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--objects", type=Path, default=None, help="folder of object folders")
     ap.add_argument("--seed", type=int, default=0)
@@ -324,7 +336,10 @@ def main() -> None:
         )
 
     if args.compare:
-        print("\ncandidates (delta calibrated for each as above; P/R at it)")
+        print(
+            "\ncandidates (delta calibrated for each as above; P/R at it; '-': no delta of "
+            "the grid reaches precision 0.98 on every calibration recording)"
+        )
         print(
             f"  {'descriptor':40s} {'D':>4s} {'delta':>6s} {'ms/crop':>8s} "
             f"{'built-in P/R':>13s} {'real P/R':>13s}"
@@ -383,6 +398,36 @@ def main() -> None:
                 )
                 result.setdefault("keypoints", []).append(row)
 
+    return (
+        args,
+        ex,
+        delta,
+        crops,
+        scales,
+        extract_ms,
+        rot_extract_ms,
+        result,
+        main_row,
+        table,
+        real_row,
+        real_rep,
+    )
+
+
+def timing(
+    args,
+    ex,
+    delta,
+    crops,
+    scales,
+    extract_ms,
+    rot_extract_ms,
+    result,
+    main_row,
+    table,
+    real_row,
+    real_rep,
+) -> None:
     curve, mem, rss, big = speed(ex.dim, np.random.default_rng(args.seed), delta)
     print("\nquery speed (8 rotations, extraction excluded), 64 centres per object:")
     for c in curve:

@@ -194,3 +194,24 @@ def test_hue_histogram_shading_robust_and_bad_input():
         ex.extract(np.zeros((1, 8, 8, 3), np.uint8))
     with pytest.raises(ValueError, match="hue_bins"):
         HueHistogramExtractor(hue_bins=1)
+
+
+def test_concat_extractor_weights_and_errors(make_object):
+    from lifelong_manip.recognition import (
+        ConcatExtractor,
+        HueHistogramExtractor,
+        LabHistogramExtractor,
+    )
+
+    hue, lab = HueHistogramExtractor(), LabHistogramExtractor()
+    both = ConcatExtractor([hue, lab], weights=(0.8, 0.6))
+    crops = np.stack([crop_object(*make_object("red_box")), crop_object(*make_object("blue_disc"))])
+    f, h, c = both.extract(crops), hue.extract(crops), lab.extract(crops)
+    assert f.shape == (2, hue.dim + lab.dim) == (2, both.dim)
+    # the cosine distance is the weighted mean of the parts' (weights squared, summing to 1)
+    expected = 0.64 * (1 - h[0] @ h[1]) + 0.36 * (1 - c[0] @ c[1])
+    assert 1 - f[0] @ f[1] == pytest.approx(expected, abs=1e-5)
+    with pytest.raises(ValueError, match="one weight per part"):
+        ConcatExtractor([hue, lab], weights=(1.0,))
+    with pytest.raises(ValueError, match="non-negative"):
+        ConcatExtractor([hue], weights=(0.0,))

@@ -13,6 +13,7 @@ from .clustering import ObjectFeatures
 from .crop import crop_object, crop_scale, object_pixels, rotations
 from .features import (
     ColorTextureExtractor,
+    ConcatExtractor,
     FeatureExtractor,
     HueHistogramExtractor,
     LabHistogramExtractor,
@@ -45,6 +46,7 @@ __all__ = [
     "SHAPE_SIZE_DELTA",
     "ColorShapeSizeExtractor",
     "ColorTextureExtractor",
+    "ConcatExtractor",
     "FeatureExtractor",
     "HueHistogramExtractor",
     "LabHistogramExtractor",

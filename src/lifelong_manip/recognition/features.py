@@ -17,6 +17,7 @@ from .crop import object_pixels
 
 __all__ = [
     "ColorTextureExtractor",
+    "ConcatExtractor",
     "FeatureExtractor",
     "HueHistogramExtractor",
     "LabHistogramExtractor",
@@ -524,3 +525,41 @@ class HueHistogramExtractor:
             h = np.minimum(h / h.sum(), self.cap) ** self.power
             out[i] = h / np.linalg.norm(h)
         return out
+
+
+class ConcatExtractor:
+    """Several extractors' unit features, weighted and concatenated (rows of unit norm).
+
+    The cosine distance of two concatenated features is ``sum(w_i^2 d_i) /
+    sum(w_i^2)`` over the parts' cosine distances ``d_i``.
+
+    Parameters
+    ----------
+    parts : sequence of FeatureExtractor
+        Each with a ``dim``; none may need the crops' scales.
+    weights : sequence of float
+        One non-negative weight per part, not all 0.
+    """
+
+    def __init__(self, parts, weights) -> None:
+        self.parts = list(parts)
+        self.weights = np.asarray(weights, dtype=np.float64)
+        if not self.parts or self.weights.shape != (len(self.parts),):
+            raise ValueError(f"need one weight per part, got {len(self.parts)} parts, {weights}")
+        if np.any(self.weights < 0) or not self.weights.any():
+            raise ValueError(f"weights must be non-negative, not all 0, got {weights}")
+        self.input_size = int(self.parts[0].input_size)
+        w = ",".join(f"{x:g}" for x in self.weights)
+        self.name = f"concat_v1_w{w}_" + "+".join(p.name for p in self.parts)
+
+    @property
+    def dim(self) -> int:
+        """Feature dimension D (the parts' dimensions summed)."""
+        return int(sum(p.dim for p in self.parts))
+
+    def extract(self, images: np.ndarray) -> np.ndarray:
+        """Features ``(N, D) float32`` of crops ``(N, H, W, 3) uint8`` (rows of unit norm)."""
+        f = np.concatenate(
+            [w * p.extract(images) for w, p in zip(self.weights, self.parts, strict=True)], axis=1
+        )
+        return l2_normalize(f)

@@ -4,10 +4,10 @@
 the cosine distance of two features is the weighted mean of the blocks'
 cosine distances (weights squared, normalised):
 
-1. **colour**: which colours the object has, by default the hue histogram of
-   :class:`~.features.HueHistogramExtractor` (robust to the shading of faces
-   lit from different angles), or the chroma histogram of
-   :class:`~.features.LabHistogramExtractor`;
+1. **colour**: which colours the object has, by default (:func:`default_color`)
+   the hue histogram of :class:`~.features.HueHistogramExtractor` (robust to
+   the shading of faces lit from different angles) beside a coarse chroma
+   histogram of :class:`~.features.LabHistogramExtractor` (saturation);
 2. **silhouette**: rotation-invariant measures of the object's mask in the
    crop (by default elongation, solidity and the circularity of its convex
    hull; rectangularity can be added), each encoded by cosines and sines of
@@ -44,9 +44,23 @@ import cv2
 import numpy as np
 
 from .crop import object_pixels
-from .features import _RING, _RIU2, FeatureExtractor, HueHistogramExtractor, check_images
+from .features import (
+    _RING,
+    _RIU2,
+    ConcatExtractor,
+    FeatureExtractor,
+    HueHistogramExtractor,
+    LabHistogramExtractor,
+    check_images,
+)
 
-__all__ = ["EXTENTS", "MIN_OBJECT_PIXELS", "SILHOUETTE_MEASURES", "ColorShapeSizeExtractor"]
+__all__ = [
+    "EXTENTS",
+    "MIN_OBJECT_PIXELS",
+    "SILHOUETTE_MEASURES",
+    "ColorShapeSizeExtractor",
+    "default_color",
+]
 
 #: Names of the silhouette measures of :func:`silhouette_measures`, in order.
 SILHOUETTE_MEASURES = ("elongation", "solidity", "circularity", "rectangularity")
@@ -56,6 +70,24 @@ EXTENTS = ("sqrt_area", "length", "width")
 #: Fewest object pixels a crop must hold to be described (a smaller blob, resized up
 #: to the crop, has no colour statistics, silhouette or texture worth comparing).
 MIN_OBJECT_PIXELS = 64
+
+
+def default_color(input_size: int = 128) -> ConcatExtractor:
+    """The default colour block: hue histogram (weight 0.8) and a coarse 5 x 5 chroma one (0.6).
+
+    The hue histogram (:class:`~.features.HueHistogramExtractor`) keeps the
+    faces of an object lit differently together; the coarse chroma histogram
+    (:class:`~.features.LabHistogramExtractor` with 5 x 5 cells) keeps apart
+    objects of the same hues and different saturations (a white-and-blue box
+    and a white-and-blue bottle).
+    """
+    return ConcatExtractor(
+        [
+            HueHistogramExtractor(input_size=input_size),
+            LabHistogramExtractor(input_size, ab_bins=5),
+        ],
+        weights=(0.8, 0.6),
+    )
 
 
 def _soft(values: np.ndarray, lo: float, hi: float, bins: int, sigma: float) -> np.ndarray:
@@ -139,8 +171,7 @@ class ColorShapeSizeExtractor:
         blocks' cosine distances ``d_i``.
     color : FeatureExtractor, optional
         The colour block: any extractor with a ``dim`` (default
-        :class:`~.features.HueHistogramExtractor`; a
-        :class:`~.features.LabHistogramExtractor` is the other candidate).
+        :func:`default_color`).
     shape_bins, shape_sigma : int, float
         Soft bins of each silhouette measure over ``[0, 1]`` and their width.
     size_range : (float, float)
@@ -162,7 +193,7 @@ class ColorShapeSizeExtractor:
     -----
     Its novelty threshold is :data:`~.recognizer.SHAPE_SIZE_DELTA` for the
     default parameters (calibrated, see there). The default feature has
-    D = 43 (colour 27, silhouette 12, size 4).
+    D = 67 (colour 27 + 24, silhouette 12, size 4).
     """
 
     def __init__(
@@ -183,7 +214,7 @@ class ColorShapeSizeExtractor:
         self.weights = np.asarray(weights, dtype=np.float64)
         if self.weights.shape != (4,) or np.any(self.weights < 0) or not self.weights.any():
             raise ValueError(f"weights must be 4 non-negative numbers, not all 0, got {weights}")
-        self.color = color if color is not None else HueHistogramExtractor(input_size=input_size)
+        self.color = color if color is not None else default_color(input_size)
         self.shape_bins, self.shape_sigma = int(shape_bins), float(shape_sigma)
         self.size_range = (float(size_range[0]), float(size_range[1]))
         self.size_bins, self.size_sigma = int(size_bins), float(size_sigma)
