@@ -57,7 +57,7 @@ LAB_HISTOGRAM_DELTA = 0.08
 #: name, even positions; 3 tasks each, seed 0), not on the objects or the seed the
 #: benchmark reports. ``benchmarks/bench_recognition.py --objects DIR --calibrate``
 #: reruns it.
-SHAPE_SIZE_DELTA = 0.06
+SHAPE_SIZE_DELTA = 0.07
 #: Threshold of the default extractor.
 DEFAULT_DELTA = SHAPE_SIZE_DELTA
 #: Threshold of the earlier :class:`~.features.ColorTextureExtractor`
