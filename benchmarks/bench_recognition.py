@@ -41,8 +41,9 @@ features are cached as recording ``.npz`` files (layout in
   of seed + 1000 and, with ``--objects``, the calibrating half); how the shipped
   delta was chosen.
 - ``--compare``: candidate descriptors side by side, each with its own delta
-  calibrated the same way (deltas 0.02 .. 0.16 by 0.02, ``--compare-shuffles``
-  orders), scored on the reporting half and the built-ins.
+  calibrated the same way (``--compare-shuffles`` orders, default
+  ``--shuffles``), scored on the reporting half and the built-ins; and SIFT /
+  ORB direct matching (ratio test) as a leave-one-task-out nearest neighbour.
 
 The last line is one JSON object with these keys.
 """
@@ -79,7 +80,6 @@ from lifelong_manip.recognition import (
 from lifelong_manip.recognition.shape_color import default_color
 
 CAL_DELTAS = np.round(np.arange(0.02, 0.1201, 0.01), 4)
-COMPARE_DELTAS = np.round(np.arange(0.02, 0.1601, 0.02), 4)
 
 
 def _rss_mb() -> float:
@@ -248,9 +248,11 @@ def replays():
     ap.add_argument("--cache", type=Path, default=Path(tempfile.gettempdir()) / "lm_recognition")
     ap.add_argument("--calibrate", action="store_true")
     ap.add_argument("--compare", action="store_true")
-    ap.add_argument("--compare-shuffles", type=int, default=10)
+    ap.add_argument("--compare-shuffles", type=int, default=None, help="default: --shuffles")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
+    if args.compare_shuffles is None:
+        args.compare_shuffles = args.shuffles
     cpu = cpu_model()
     print(f"CPU: {cpu}")
 
@@ -349,7 +351,7 @@ def replays():
             try:
                 d, _ = calibrate_delta(
                     [r.with_features(cand) for r in cal_recs],
-                    deltas=COMPARE_DELTAS,
+                    deltas=CAL_DELTAS,
                     shuffles=args.compare_shuffles,
                 )
             except ValueError:
