@@ -6,7 +6,9 @@ Usage::
 
 Prints the CPU model, a table, and as its last line one JSON object with
 ``roadmap_build_s``, ``roadmap_nodes``, ``roadmap_cached_s``, ``check_us``,
-``query_ms``, ``missed_collisions``, ``false_alarm_rate`` and more.
+``query_ms`` (median over the held-object queries that needed the roadmap,
+i.e. whose straight segment was blocked), ``missed_collisions``,
+``false_alarm_rate`` and more.
 
 The exact peer is coal (``pip install coal``): the distance between the link
 meshes (the gripper's fingers at a random opening) and the cell's boxes, the
@@ -146,7 +148,9 @@ def bench_exact(model, cm, n_states, rng):
     for arm in model.arm_names:
         lo, hi = model.joint_limits(arm)
         for q in rng.uniform(lo, hi, size=(per_arm, 7)):
-            d = peer.distance(arm, q, rng.uniform(0.0, 0.08), cutoff)
+            opening = rng.uniform(0.0, 0.08)
+            # Only "below the margin or not" matters: pairs surely farther are skipped.
+            d = peer.distance(arm, q, opening, cm.margin)
             flagged = cm.in_collision(arm, q)
             if d < cm.margin:
                 exact_coll += 1
@@ -155,7 +159,7 @@ def bench_exact(model, cm, n_states, rng):
                 exact_free += 1
                 false_alarm += flagged
                 if flagged:
-                    worst.append(d)
+                    worst.append(peer.distance(arm, q, opening, cutoff))
     return {
         "exact_states": per_arm * len(model.arm_names),
         "exact_colliding": exact_coll,
@@ -187,23 +191,35 @@ def bench_check(model, cm, rng, n=20000):
     return out
 
 
-def query_set(planner, arm, rng, n, held):
-    """Start/goal pairs: tool over the pick area or the handoff zone -> over the bin, and back."""
-    layout = planner.cell.layout
-    bx, by = layout.bin_center_xy
-    pairs = []
-    tries = 0
-    while len(pairs) < n and tries < 20 * n:
-        tries += 1
+def _sample_pose(rng, layout, where):
+    if where == "pick":
         x = rng.uniform(layout.pick_area.x_min, layout.pick_area.x_max)
         y = rng.uniform(layout.pick_area.y_min, layout.pick_area.y_max)
-        a = top_down((x, y, rng.uniform(0.25, 0.35)), rng.uniform(-np.pi / 2, np.pi / 2))
-        b = top_down(
-            (bx + rng.uniform(-0.05, 0.05), by + rng.uniform(-0.02, 0.02), rng.uniform(0.3, 0.4)),
-            rng.choice([0.0, np.pi / 2]),
-        )
-        qa = planner.inverse_kinematics(arm, a, attached=held)
-        qb = planner.inverse_kinematics(arm, b, attached=held)
+        return top_down((x, y, rng.uniform(0.22, 0.32)), rng.uniform(-np.pi / 2, np.pi / 2))
+    if where == "handoff":
+        hx, hy, hz = layout.handoff_center
+        d = rng.uniform(-layout.handoff_radius, layout.handoff_radius, size=3)
+        return top_down((hx + d[0], hy + d[1], hz + d[2]), rng.uniform(-np.pi / 2, np.pi / 2))
+    bx, by = layout.bin_center_xy
+    xyz = (bx + rng.uniform(-0.05, 0.05), by + rng.uniform(-0.02, 0.02), rng.uniform(0.3, 0.4))
+    return top_down(xyz, rng.choice([0.0, np.pi / 2]))
+
+
+#: The moves of a task with an object held: the suction arm from the pick area to
+#: the handoff zone, the gripper from the pick area or the handoff zone to the bin.
+ROUTES = {"left": [("pick", "handoff")], "right": [("pick", "bin"), ("handoff", "bin")]}
+
+
+def query_set(planner, arm, rng, n, held):
+    """Start/goal pairs along the arm's routes (alternating directions), IK free of the object."""
+    layout = planner.cell.layout
+    pairs = []
+    tries = 0
+    while len(pairs) < n and tries < 30 * n:
+        tries += 1
+        a, b = ROUTES[arm][len(pairs) % len(ROUTES[arm])]
+        qa = planner.inverse_kinematics(arm, _sample_pose(rng, layout, a), attached=held)
+        qb = planner.inverse_kinematics(arm, _sample_pose(rng, layout, b), attached=held)
         if qa is None or qb is None:
             continue
         pairs.append((qa, qb) if len(pairs) % 2 == 0 else (qb, qa))
@@ -211,26 +227,27 @@ def query_set(planner, arm, rng, n, held):
 
 
 def bench_queries(planner, rng, n):
-    stats = {"ms": [], "edges": [], "searches": [], "ok": 0, "n": 0, "direct": 0}
+    rows = []  # (ms, edges checked, searches, success, direct)
     for arm in planner.model.arm_names:
         held = AttachedObject(arm, box_points((0.06, 0.06, 0.12)))
         for qa, qb in query_set(planner, arm, rng, n // 2, held):
             plan = planner.plan(arm, qa, qb, attached=held)
-            stats["n"] += 1
-            stats["ok"] += plan.success
-            stats["ms"].append(1000 * plan.time_s)
-            stats["edges"].append(plan.edges_checked)
-            stats["searches"].append(plan.searches)
-            stats["direct"] += plan.success and plan.searches == 0
-    ms = np.array(stats["ms"])
+            direct = plan.success and plan.searches == 0
+            rows.append(
+                (1000 * plan.time_s, plan.edges_checked, plan.searches, plan.success, direct)
+            )
+    r = np.array(rows, dtype=np.float64).reshape(-1, 5)
+    lazy = r[r[:, 4] == 0]  # queries that went through the roadmap (the direct segment blocked)
+    med = lambda x: float(np.median(x)) if len(x) else float("nan")  # noqa: E731
     return {
-        "query_ms": float(np.median(ms)) if len(ms) else float("nan"),
-        "query_ms_p90": float(np.percentile(ms, 90)) if len(ms) else float("nan"),
-        "query_success": stats["ok"] / max(stats["n"], 1),
-        "queries": stats["n"],
-        "queries_direct": stats["direct"],
-        "query_edges_checked_median": float(np.median(stats["edges"])) if ms.size else 0.0,
-        "query_searches_median": float(np.median(stats["searches"])) if ms.size else 0.0,
+        "query_ms": med(lazy[:, 0]),
+        "query_ms_p90": float(np.percentile(lazy[:, 0], 90)) if len(lazy) else float("nan"),
+        "query_ms_all": med(r[:, 0]),
+        "query_success": float(r[:, 3].mean()) if len(r) else float("nan"),
+        "queries": int(len(r)),
+        "queries_direct": int(r[:, 4].sum()),
+        "query_edges_checked_median": med(lazy[:, 1]),
+        "query_searches_median": med(lazy[:, 2]),
     }
 
 
@@ -281,6 +298,7 @@ def main() -> None:
     parser.add_argument("--queries", type=int, default=60, help="lazy A* queries (both arms)")
     parser.add_argument("--ompl-s", type=float, default=20.0, help="seconds to grow OMPL PRMstar")
     parser.add_argument("--quick", action="store_true", help="small sizes, for a smoke run")
+    parser.add_argument("--cache", type=Path, help="keep the roadmaps here (default: a temp dir)")
     args = parser.parse_args()
     if args.quick:
         args.nodes, args.states, args.queries, args.ompl_s = 200, 400, 10, 3.0
@@ -297,7 +315,7 @@ def main() -> None:
     figures: dict = {"cpu": cpu, "collision_model_s": collision_model_s}
     figures["spheres"] = {a: int(len(s.radii)) for a, s in cm.spheres.items()}
     with tempfile.TemporaryDirectory() as tmp:
-        cache = Path(tmp)
+        cache = args.cache or Path(tmp)
         t = time.perf_counter()
         roadmaps = {a: load_or_build(model, cm, camera, a, config, cache) for a in model.arm_names}
         figures["roadmap_build_s"] = time.perf_counter() - t
@@ -324,8 +342,10 @@ def main() -> None:
         ("roadmap load (both arms)", f"{figures['roadmap_cached_s']:.3f} s"),
         ("check, one state via API", f"{figures['check_us']:.1f} us"),
         ("check, one state in a batch", f"{figures['check_kernel_us']:.1f} us"),
-        ("query, median (object held)", f"{figures['query_ms']:.1f} ms"),
-        ("query, 90th percentile", f"{figures['query_ms_p90']:.1f} ms"),
+        ("lazy A* query, median (held)", f"{figures['query_ms']:.1f} ms"),
+        ("lazy A* query, 90th percentile", f"{figures['query_ms_p90']:.1f} ms"),
+        ("all queries incl. direct, median", f"{figures['query_ms_all']:.1f} ms"),
+        ("queries answered by the direct segment", str(figures["queries_direct"])),
         ("query success", f"{figures['query_success']:.2f} of {figures['queries']}"),
         ("exact peer states", str(figures["exact_states"])),
         ("missed collisions", str(figures["missed_collisions"])),
