@@ -293,7 +293,10 @@ class MotionPlanner:
                 True, q_goal[None].copy(), "", counter[0], time.perf_counter() - t0, 0
             )
 
-        rm = self.roadmap(arm)
+        try:
+            rm = self.roadmap(arm)
+        except (RuntimeError, OSError) as exc:
+            return fail(f"no roadmap for arm {arm!r}: {exc}")
         n = len(rm)
         s_id, g_id = n, n + 1
         nodes = np.vstack([rm.nodes, q_start, q_goal])
