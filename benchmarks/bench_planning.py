@@ -59,6 +59,7 @@ def main() -> None:
     ap.add_argument("--no-execute", action="store_true")
     ap.add_argument("--cache", type=Path, default=None, help="roadmap cache folder")
     ap.add_argument("--out", type=Path, default=None, help="per-task records (JSON lines)")
+    ap.add_argument("--only", type=int, nargs="*", default=None, help="run these task indices")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
 
@@ -74,6 +75,8 @@ def main() -> None:
 
     records = []
     tasks = paper_protocol(seed=args.seed)[: args.tasks]
+    if args.only:
+        tasks = [t for t in tasks if t.index in args.only]
     print(
         f"CPU: {_cpu_model()}, {os.cpu_count()} logical cores; roadmaps ready in {roadmaps_s:.1f} s"
     )
@@ -82,9 +85,7 @@ def main() -> None:
     )
     for task in tasks:
         asset = builtin_object(task.object_name)
-        for arm, spec in world.robot.specs.items():
-            world.robot.reset_joint_positions(arm, spec.home)
-        world.robot.reset_gripper_opening(spec.tool.max_opening if arm == "right" else 0.08)
+        robot.reset()
         body = world.setup_task(task, asset)
         world.judge.start_task(body)
         est = ObjectEstimate.from_mesh(asset.mesh, world.judge.object_pose(body))  # truth
@@ -101,7 +102,7 @@ def main() -> None:
         exec_s = float("nan")
         if plan.success and not args.no_execute:
             t = time.perf_counter()
-            result = execute_plan(robot, plan)
+            result = execute_plan(robot, plan, on_frame=lambda frame, state: None)  # 10 fps
             world.settle()
             exec_s = time.perf_counter() - t
             verdict = world.judge.verdict()

@@ -1,5 +1,7 @@
 """Grasps, suction points and placements on shapes whose answers are known."""
 
+from dataclasses import replace
+
 import numpy as np
 import trimesh
 
@@ -74,7 +76,8 @@ def test_the_24_rotations_are_proper_and_distinct():
 
 
 def test_a_box_that_fits_one_way_gets_exactly_the_fitting_orientations():
-    region = TargetRegion.from_layout(SceneLayout())  # inner 0.27 x 0.12 x 0.17
+    narrow = replace(SceneLayout(), bin_inner_size=(0.27, 0.12, 0.17))
+    region = TargetRegion.from_layout(narrow)
     est = _box((0.16, 0.06, 0.21))  # fits one way: 0.21 along the bin, 0.16 up
     found = placements(est, region)
     expected = [

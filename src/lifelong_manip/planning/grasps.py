@@ -87,15 +87,16 @@ class ParallelGrasp:
 def gripper_boxes(gripper: ParallelGripper, opening: float) -> list[tuple[np.ndarray, np.ndarray]]:
     """The open fingers and the palm as boxes ``(lo (3,), hi (3,))`` in the tool frame (m).
 
-    The tool frame's origin is between the fingertips; the pads reach back along
-    -z by the finger length, the palm lies behind them.
+    The tool frame's origin lies between the finger pads, 6.5 mm short of the
+    fingertips; the fingers reach back along -z to the palm, 4.5 cm behind the
+    origin (the Panda hand's geometry, with a few millimetres to spare).
     """
     half = opening / 2
     finger = 0.012  # thickness along y
     boxes = [
-        (np.array([-0.011, half, -0.055]), np.array([0.011, half + finger, 0.002])),
-        (np.array([-0.011, -half - finger, -0.055]), np.array([0.011, -half, 0.002])),
-        (np.array([-0.035, -0.105, -0.125]), np.array([0.035, 0.105, -0.055])),
+        (np.array([-0.011, half, -0.049]), np.array([0.011, half + finger, 0.009])),
+        (np.array([-0.011, -half - finger, -0.049]), np.array([0.011, -half, 0.009])),
+        (np.array([-0.035, -0.105, -0.125]), np.array([0.035, 0.105, -0.043])),
     ]
     return boxes
 

@@ -64,7 +64,8 @@ class PlannerConfig:
     lift : float
         Height the object is lifted after a pick.
     above : float
-        Height above the release pose where the descent into the region starts.
+        Least height above the release pose where the descent into the region
+        starts (it starts with the whole object above the rim).
     max_grasps, max_suction : int
         Candidates tried, best first.
     suction_yaws : int
@@ -179,8 +180,13 @@ class ManipulationPlanner:
             self._grasps = (key, antipodal_grasps(est, tool, GraspConfig(), toward=down))
         return self._grasps[1]
 
-    def _pick_poses(self, est: ObjectEstimate, tool: str) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Candidate ``(T_obj_tool, T_world_tool)`` for one tool, best first."""
+    def _pick_poses(
+        self, est: ObjectEstimate, tool: str, keep=None
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Candidate ``(T_obj_tool, T_world_tool)`` for one tool, best first.
+
+        ``keep(T_obj_tool) -> bool``, if given, filters before the count is cut.
+        """
         cfg = self.config
         out = []
         if tool == "gripper":
@@ -191,16 +197,18 @@ class ManipulationPlanner:
                 down = -T[2, 2]  # approach from above is preferred
                 if down < -0.2 or not self._gripper_clear_of_table(T):
                     continue
+                if keep is not None and not keep(g.T_obj_tool):
+                    continue
                 scored.append((g.quality + 0.5 * down, g.T_obj_tool, T))
             scored.sort(key=lambda s: -s[0])
             out = [(a, b) for _, a, b in scored[: cfg.max_grasps]]
         else:
             tool_spec: SuctionTool = self.model.specs[self.suction_arm].tool
-            for s in suction_points(est, tool_spec)[: cfg.max_suction]:
+            for s in suction_points(est, tool_spec)[: cfg.max_suction * (1 if keep is None else 4)]:
                 for k in range(cfg.suction_yaws):
                     T_obj_tool = s.T_obj_tool(2 * np.pi * k / cfg.suction_yaws)
                     T = est.T_world_obj @ T_obj_tool
-                    if tool_spec.orientation_feasible(T):
+                    if tool_spec.orientation_feasible(T) and (keep is None or keep(T_obj_tool)):
                         out.append((T_obj_tool, T))
         return out
 
@@ -232,7 +240,7 @@ class ManipulationPlanner:
     def _place(
         self, est_at_pick: ObjectEstimate, arm: str, T_obj_tool: np.ndarray, q_from, pl: Placement
     ) -> tuple[np.ndarray, np.ndarray] | None:
-        """Joint positions above and at the release pose, or None."""
+        """Joint positions above the release pose and the straight descent to it, or None."""
         cfg = self.config
         T = pl.T_world_obj @ T_obj_tool
         if -T[2, 2] < cfg.min_down:
@@ -240,21 +248,35 @@ class ManipulationPlanner:
         tool = self.model.specs[arm].tool
         if isinstance(tool, SuctionTool) and not tool.orientation_feasible(T):
             return self._no("the cup would tilt beyond its limit at the placement")
-        q_place = self._ik(arm, T, q_from)
-        if q_place is None:
-            return self._no(f"placement out of the {arm} arm's reach")
-        q_above = self._ik(arm, _translate(T, cfg.above * _Z), q_place)
+        # Start the descent with the whole object above the rim, and go straight down.
+        rim = self.cell.region.floor_z + self.cell.region.inner_size[2]
+        bottom = est_at_pick.moved(pl.T_world_obj).world_shell()[:, 2].min()
+        above = max(cfg.above, rim + 0.015 - bottom)
+        q_above = self._ik(arm, _translate(T, above * _Z), q_from)
         if q_above is None:
             return self._no(f"the pose above the placement out of the {arm} arm's reach")
         attached = self._attached(arm, est_at_pick.moved(pl.T_world_obj), T)
-        if self.collision.in_collision(arm, q_above, attached=attached):
+        # Inside the region the held object may come as close to the walls as the
+        # placement's margin allows: the fine model's clearance.
+        if self.fine.in_collision(arm, q_above, attached=attached):
             return self._no(
                 "above the placement in collision: "
-                + str(self.collision.why(arm, q_above, attached=attached)).split(" (point")[0]
+                + str(self.fine.why(arm, q_above, attached=attached)).split(" (point")[0]
             )
-        if not self.fine.segment_free(arm, q_above, q_place, attached=attached):
-            return self._no("the descent into the region in collision")
-        return q_above, q_place
+        steps = max(2, int(np.ceil(above / 0.03)))
+        descent, q = [], q_above
+        for k in range(1, steps + 1):
+            q_next = self._ik(arm, _translate(T, above * (1 - k / steps) * _Z), q)
+            if q_next is None:
+                return self._no(f"placement out of the {arm} arm's reach")
+            if not self.fine.segment_free(arm, q, q_next, attached=attached):
+                why = self.fine.segment_why(arm, q, q_next, attached=attached)
+                return self._no(
+                    f"the descent into the region in collision: {why}".split(" (point")[0]
+                )
+            descent.append(q_next)
+            q = q_next
+        return q_above, np.array(descent)
 
     def _path(self, arm, q_a, q_b, **kw) -> np.ndarray | None:
         plan = self.motion.plan(arm, q_a, q_b, max_edges=self.config.max_edges, **kw)
@@ -263,7 +285,7 @@ class ManipulationPlanner:
         return plan.path
 
     def _finish_place(
-        self, est: ObjectEstimate, arm: str, T_obj_tool, q_from, pl, q_above, q_place, other_q=None
+        self, est: ObjectEstimate, arm: str, T_obj_tool, q_from, pl, q_above, descent, other_q=None
     ) -> Place | None:
         attached = self._attached(arm, est.moved(pl.T_world_obj), pl.T_world_obj @ T_obj_tool)
         to_above = self._path(arm, q_from, q_above, attached=attached, other_q=other_q)
@@ -277,8 +299,8 @@ class ManipulationPlanner:
             pl.index,
             pl.T_world_obj,
             to_above,
-            q_place[None],
-            np.vstack([q_above[None], back]),
+            descent,
+            np.vstack([descent[::-1][1:], q_above[None], back]),
         )
 
     def _as_pick(self, est: ObjectEstimate, p: _Pick, q_start: np.ndarray) -> Pick | None:
@@ -342,9 +364,8 @@ class ManipulationPlanner:
             if key in picks:
                 return picks[key]
             found = picks[key] = []
-            for T_obj_tool, T in self._pick_poses(est, tool):
-                if for_place and not placeable(arm, T_obj_tool):
-                    continue
+            keep = (lambda T_obj_tool: placeable(arm, T_obj_tool)) if for_place else None
+            for T_obj_tool, T in self._pick_poses(est, tool, keep):
                 p = self._pick(est, arm, tool, T_obj_tool, T, q0[arm])
                 if p is not None:
                     found.append(p)
@@ -369,26 +390,19 @@ class ManipulationPlanner:
             return TaskPlan(
                 False, reason="no placement fits the estimate and no pick allows active perception"
             )
-        # 2. gripper pick + gripper place
-        for p in pick_list("gripper", 6, True):
-            for pl in fits:
-                place = self._place(est, g_arm, p.T_obj_tool, p.q_lift, pl)
-                if place is None:
-                    continue
-                pick = self._as_pick(est, p, q0[g_arm])
-                fin = pick and self._finish_place(est, g_arm, p.T_obj_tool, p.q_lift, pl, *place)
-                if fin:
-                    return TaskPlan(True, [pick, fin])
-        # 3. suction pick + suction place
-        for p in pick_list("suction", 6, True):
-            for pl in fits:
-                place = self._place(est, s_arm, p.T_obj_tool, p.q_lift, pl)
-                if place is None:
-                    continue
-                pick = self._as_pick(est, p, q0[s_arm])
-                fin = pick and self._finish_place(est, s_arm, p.T_obj_tool, p.q_lift, pl, *place)
-                if fin:
-                    return TaskPlan(True, [pick, fin])
+        # 2. gripper pick + gripper place, then 3. suction pick + suction place
+        for tool in ("gripper", "suction"):
+            for p in pick_list(tool, 6, True):
+                for pl in fits:
+                    place = self._place(est, p.arm, p.T_obj_tool, p.q_lift, pl)
+                    if place is None:
+                        continue
+                    pick = self._as_pick(est, p, q0[p.arm])
+                    fin = pick and self._finish_place(
+                        est, p.arm, p.T_obj_tool, p.q_lift, pl, *place
+                    )
+                    if fin:
+                        return TaskPlan(True, [pick, fin])
         # 4. suction pick, handoff, gripper place
         suction = pick_list("suction", 4, False)
         for p in suction:

@@ -114,6 +114,18 @@ class SimRobot:
         self.suction_arm = self._bodies.tool_arm(SuctionTool)
         self.gripper_arm = self._bodies.tool_arm(ParallelGripper)
 
+    def reset(self) -> None:
+        """Let go of everything and put both arms at home, gripper open (between tasks).
+
+        A set-up step of the simulation, not a motion: the arms are placed, not moved.
+        """
+        for arm in list(self._holds):
+            self._drop(arm)
+            self.world.judge.set_held(arm, False)
+        for arm, spec in self._bodies.specs.items():
+            self._bodies.reset_joint_positions(arm, spec.home)
+        self._bodies.reset_gripper_opening(self._bodies.specs[self.gripper_arm].tool.max_opening)
+
     # ---------------------------------------------------------------- sensing
     @property
     def camera(self) -> CameraModel:
