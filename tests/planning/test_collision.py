@@ -205,6 +205,12 @@ def test_a_held_object_collides_with_the_table(model, cm):
     assert cm.in_collision(arm, q, attached=long)
     why = cm.why(arm, q, attached=long)
     assert "held object" in why and "table" in why
+    # 5 mm above the table: inside the default 1 cm margin, clear at a margin of 0.
+    near = np.column_stack([grid, np.full(len(grid), 0.195)])
+    assert cm.in_collision(arm, q, attached=AttachedObject(arm, near))
+    assert not cm.in_collision(arm, q, attached=AttachedObject(arm, near, margin=0.0))
+    with pytest.raises(ValueError, match="margin"):
+        AttachedObject(arm, near, margin=-1.0)
     with pytest.raises(ValueError, match="held by arm"):
         cm.in_collision("left", np.array(model.specs["left"].home), attached=short)
     with pytest.raises(ValueError, match="points_tool"):

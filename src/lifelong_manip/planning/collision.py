@@ -78,12 +78,19 @@ class AttachedObject:
         Points of the conservative volume U in the TOOL frame (m), dense enough
         that no part of U is farther than the collision margin from one of them
         (spacing <= 1 cm; surface points suffice).
+    margin : float, optional
+        Clearance (m) of these points from the cell and the arms; default the
+        collision model's margin. A smaller one lets a tight placement into the
+        bin be checked (at 0 only penetration counts).
     """
 
     arm: str
     points_tool: np.ndarray
+    margin: float | None = None
 
     def __post_init__(self) -> None:
+        if self.margin is not None and (not np.isfinite(self.margin) or self.margin < 0):
+            raise ValueError(f"margin must be None or a non-negative number, got {self.margin}")
         pts = np.ascontiguousarray(self.points_tool, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] != 3:
             raise ValueError(f"points_tool must have shape (n, 3), got {pts.shape}")
@@ -447,7 +454,7 @@ def _state_code(q, A, E, margin, ignore_tool_obstacles, poses, wc, gw):
     box_R, box_t, box_h = E[0], E[1], E[2]
     o_c, o_r, o_start, o_gc, o_gr = E[3], E[4], E[5], E[6], E[7]
     obstacles, obs_lo, obs_hi = E[8], E[9], E[10]
-    att_pts, att_centre, att_radius = E[11], E[12], E[13]
+    att_pts, att_centre, att_radius, att_margin = E[11], E[12], E[13], E[14]
     G = g_r.shape[0]
     OG = o_gr.shape[0]
     NB = box_t.shape[0]
@@ -519,7 +526,8 @@ def _state_code(q, A, E, margin, ignore_tool_obstacles, poses, wc, gw):
                 for p in range(m):
                     if _near(wc[i], obstacles[p], rr):
                         return _OBSTACLE * _KIND + i * _IDX + min(p, _IDX - 1)
-    # The held object, moving with the tool.
+    # The held object, moving with the tool, with its own margin.
+    margin = att_margin
     na = att_pts.shape[0]
     if na == 0:
         return 0
@@ -787,6 +795,7 @@ class CollisionModel:
             lo, hi = obs.min(axis=0), obs.max(axis=0)
         else:
             lo, hi = np.zeros(3), np.zeros(3)
+        att_margin = self.margin
         if attached is None:
             att, ac, ar = self._empty, np.zeros(3), 0.0
         else:
@@ -797,12 +806,14 @@ class CollisionModel:
             if attached.arm != arm:
                 raise ValueError(f"the object is held by arm {attached.arm!r}, not by {arm!r}")
             att = attached.points_tool
+            if attached.margin is not None:
+                att_margin = float(attached.margin)
             if len(att):
                 ac = (att.min(axis=0) + att.max(axis=0)) / 2
                 ar = float(np.linalg.norm(att - ac, axis=1).max())
             else:
                 ac, ar = np.zeros(3), 0.0
-        env = (self.box_R, self.box_t, self.box_h, *o, obs, lo, hi, att, ac, float(ar))
+        env = (self.box_R, self.box_t, self.box_h, *o, obs, lo, hi, att, ac, float(ar), att_margin)
         if other_q is None and attached is None and obstacles is None:
             self._default_env[arm] = env
         return env
