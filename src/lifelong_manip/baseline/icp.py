@@ -1,0 +1,275 @@
+"""Point-to-plane ICP: the baseline's in-hand scan matching (numpy + scipy ``cKDTree``).
+
+The observed object points of a frame (the robot masked out) are registered to
+the occupied cells of the object's grid (points and normals in the object
+frame), starting from the pose the end effector's motion predicts. Each
+iteration finds every source point's nearest target point (``cKDTree``), drops
+pairs farther apart than a correspondence distance that shrinks with the fit
+(from ``max_distance`` down to ``min_distance``, three times the last RMSE),
+weights the rest with Tukey's biweight of the point-to-plane residual, and
+solves the linearised 6 x 6 normal equations for the increment (Gauss-Newton on
+SE(3), applied on the object side). Only target points whose normal faces the
+camera take part, so that a point on the front of the object is never matched to
+the back of a thin one.
+
+Why this ICP: point-to-plane converges in a few iterations on the piecewise
+planar surfaces of household objects where point-to-point slides, and the
+robust weights and the visibility test make it as strong a scan matcher as a
+library's (Open3D's ``registration_icp`` with a ``TukeyLoss`` does the same
+thing). Open3D is not in the main install; numpy and scipy are, and the problem
+is small (a few thousand points per frame).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..geometry.se3 import invert_transform, make_transform, so3_exp
+
+__all__ = ["ICPConfig", "ICPResult", "icp_point_to_plane"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ICPConfig:
+    """Parameters of the point-to-plane ICP.
+
+    Attributes
+    ----------
+    max_iterations : int
+        Gauss-Newton iterations at most.
+    max_distance, min_distance : float
+        Bounds (m) of the correspondence distance; it starts at ``max_distance``
+        and follows three times the RMSE of the last iteration.
+    tolerance_m, tolerance_rad : float
+        Converged when an increment moves less than both, or (as Open3D's
+        criteria) when the inlier count stays and the RMSE changes by less than
+        ``relative_rmse`` of itself: correspondences between discrete cells can
+        otherwise cycle by hundredths of a millimetre.
+    relative_rmse : float
+    min_points : int
+        Fewer source points than this: a clean failure ("no object points").
+    min_fitness : float
+        Fewer inlier pairs than this fraction of the source: a failure.
+    max_correction_m, max_correction_rad : float
+        A result farther than this from the initial pose is refused (the fit ran off).
+    max_source : int
+        The source is thinned to at most this many points (seeded).
+    """
+
+    max_iterations: int = 30
+    max_distance: float = 0.02
+    min_distance: float = 0.004
+    tolerance_m: float = 1e-4
+    tolerance_rad: float = 1e-3
+    relative_rmse: float = 1e-3
+    min_points: int = 50
+    min_fitness: float = 0.3
+    max_correction_m: float = 0.03
+    max_correction_rad: float = float(np.deg2rad(15.0))
+    max_source: int = 3000
+
+    def __post_init__(self) -> None:
+        if self.max_iterations < 1:
+            raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
+        if not 0 < self.min_distance <= self.max_distance:
+            raise ValueError(
+                f"need 0 < min_distance <= max_distance, got {self.min_distance} "
+                f"and {self.max_distance}"
+            )
+        if not 0.0 <= self.min_fitness <= 1.0:
+            raise ValueError(f"min_fitness must be in [0, 1], got {self.min_fitness}")
+
+
+@dataclass(frozen=True)
+class ICPResult:
+    """The outcome of one registration.
+
+    Attributes
+    ----------
+    T_world_obj : (4, 4) float64
+        The registered pose (the initial pose when ``ok`` is False).
+    fitness : float
+        Inlier pairs over source points.
+    rmse : float
+        Root mean square point-to-plane residual of the inliers (m).
+    converged : bool
+        The increments fell under the tolerances within ``max_iterations``.
+    iterations : int
+    n_source, n_inliers : int
+    ok : bool
+        The pose can be used (converged, fit enough, not run off).
+    reason : str
+        Why not ("" when ``ok``).
+    """
+
+    T_world_obj: np.ndarray
+    fitness: float
+    rmse: float
+    converged: bool
+    iterations: int
+    n_source: int
+    n_inliers: int
+    ok: bool
+    reason: str = ""
+
+
+def _check(a, name: str) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (n, 3), got {a.shape}")
+    return a
+
+
+def icp_point_to_plane(
+    source_world: np.ndarray,
+    target_points: np.ndarray,
+    target_normals: np.ndarray,
+    T_world_obj_init: np.ndarray,
+    camera_position: np.ndarray | None = None,
+    config: ICPConfig | None = None,
+    rng: np.random.Generator | None = None,
+    tree: cKDTree | None = None,
+) -> ICPResult:
+    """Register observed points to a model's surface, point to plane.
+
+    Parameters
+    ----------
+    source_world : (n, 3) float
+        Observed object points, world frame (m).
+    target_points, target_normals : (m, 3) float
+        The model's surface and unit outward normals, object frame.
+    T_world_obj_init : (4, 4) float
+        The initial pose (the end effector's prediction).
+    camera_position : (3,) float, optional
+        World position of the camera; when given, only target points whose normal
+        faces it (at the initial pose) are matched.
+    config : ICPConfig, optional
+    rng : numpy.random.Generator, optional
+        Thins a large source; ``None``: every ``k``-th point.
+    tree : scipy.spatial.cKDTree, optional
+        A tree of ``target_points`` built by the caller (only used without
+        ``camera_position``, which selects a subset).
+
+    Returns
+    -------
+    ICPResult
+        ``ok`` False with a reason for too few source or target points, a fit
+        under ``min_fitness``, no convergence, or a run-off; never raises for them.
+
+    Raises
+    ------
+    ValueError
+        On wrong shapes.
+    """
+    cfg = config or ICPConfig()
+    src = _check(source_world, "source_world")
+    tgt = _check(target_points, "target_points")
+    nrm = _check(target_normals, "target_normals")
+    if len(nrm) != len(tgt):
+        raise ValueError(
+            f"target_normals must have shape ({len(tgt)}, 3) like target_points, got {nrm.shape}"
+        )
+    T0 = np.asarray(T_world_obj_init, dtype=np.float64)
+    if T0.shape != (4, 4) or not np.all(np.isfinite(T0)):
+        raise ValueError(f"T_world_obj_init must be a finite (4, 4) matrix, got {T0.shape}")
+
+    def fail(reason, fitness=0.0, rmse=float("inf"), converged=False, it=0, n_in=0):
+        logger.debug("icp failed: %s", reason)
+        return ICPResult(T0.copy(), fitness, rmse, converged, it, len(src), n_in, False, reason)
+
+    if len(src) < cfg.min_points:
+        return fail(f"no object points: {len(src)} observed, need {cfg.min_points}")
+    if len(src) > cfg.max_source:
+        if rng is not None:
+            src = src[rng.choice(len(src), cfg.max_source, replace=False)]
+        else:
+            src = src[:: int(np.ceil(len(src) / cfg.max_source))]
+    if camera_position is not None:
+        c_obj = (
+            invert_transform(T0)[:3, :3] @ np.asarray(camera_position, float)
+            + (invert_transform(T0)[:3, 3])
+        )
+        facing = np.einsum("ij,ij->i", nrm, c_obj - tgt) > 0
+        tgt, nrm = tgt[facing], nrm[facing]
+        tree = None
+    if len(tgt) < 10:
+        return fail(f"the model has {len(tgt)} surface points facing the camera, need 10")
+    tree = tree if tree is not None else cKDTree(tgt)
+
+    T_obj_world = invert_transform(T0)
+    threshold = cfg.max_distance
+    converged = False
+    rmse, n_in, it, n_prev = float("inf"), 0, 0, -1
+    for it in range(1, cfg.max_iterations + 1):  # noqa: B007
+        q = src @ T_obj_world[:3, :3].T + T_obj_world[:3, 3]
+        dist, nn = tree.query(q, distance_upper_bound=threshold)
+        keep = np.isfinite(dist)
+        n_in = int(keep.sum())
+        if n_in < max(6, int(cfg.min_fitness * len(src))):
+            return fail(
+                f"the fit lost its correspondences: {n_in} of {len(src)} points within "
+                f"{threshold * 1000:.1f} mm",
+                n_in / len(src),
+                rmse,
+                False,
+                it,
+                n_in,
+            )
+        qk, p, n = q[keep], tgt[nn[keep]], nrm[nn[keep]]
+        r = np.einsum("ij,ij->i", n, qk - p)
+        scale = max(threshold, 1e-6)
+        w = np.where(np.abs(r) < scale, (1.0 - (r / scale) ** 2) ** 2, 0.0)
+        J = np.concatenate([np.cross(qk, n), n], axis=1)  # d r / d (omega, v)
+        Jw = J * w[:, None]
+        H = Jw.T @ J + 1e-9 * np.eye(6)
+        g = Jw.T @ r
+        try:
+            delta = -np.linalg.solve(H, g)
+        except np.linalg.LinAlgError:
+            return fail("the normal equations are singular", n_in / len(src), rmse, False, it, n_in)
+        D = make_transform(so3_exp(delta[:3]), delta[3:])
+        T_obj_world = D @ T_obj_world
+        prev_rmse, prev_in = rmse, n_prev
+        rmse = float(np.sqrt(np.sum(w * r**2) / max(np.sum(w), 1e-12)))
+        n_prev = n_in
+        threshold = float(np.clip(3.0 * rmse, cfg.min_distance, cfg.max_distance))
+        small = np.linalg.norm(delta[3:]) < cfg.tolerance_m
+        small &= np.linalg.norm(delta[:3]) < cfg.tolerance_rad
+        steady = n_in == prev_in and abs(rmse - prev_rmse) < cfg.relative_rmse * rmse
+        if small or steady:
+            converged = True
+            break
+    T = invert_transform(T_obj_world)
+    # The final fit, at the final correspondence distance.
+    q = src @ T_obj_world[:3, :3].T + T_obj_world[:3, 3]
+    dist, nn = tree.query(q, distance_upper_bound=threshold)
+    keep = np.isfinite(dist)
+    n_in = int(keep.sum())
+    if n_in:
+        r = np.einsum("ij,ij->i", nrm[nn[keep]], q[keep] - tgt[nn[keep]])
+        rmse = float(np.sqrt(np.mean(r**2)))
+    fitness = n_in / len(src)
+    dT = invert_transform(T0) @ T
+    moved = float(np.linalg.norm(dT[:3, 3]))
+    turned = float(np.arccos(np.clip((np.trace(dT[:3, :3]) - 1) / 2, -1.0, 1.0)))
+    base = dict(fitness=fitness, rmse=rmse, converged=converged, it=it, n_in=n_in)
+    if not converged:
+        return fail(f"did not converge in {cfg.max_iterations} iterations", **base)
+    if fitness < cfg.min_fitness:
+        return fail(
+            f"poor fit: {fitness:.2f} of the points matched (need {cfg.min_fitness})", **base
+        )
+    if moved > cfg.max_correction_m or turned > cfg.max_correction_rad:
+        return fail(
+            f"ran off: {moved * 1000:.0f} mm and {np.rad2deg(turned):.0f} deg from the "
+            f"prediction (limits {cfg.max_correction_m * 1000:.0f} mm, "
+            f"{np.rad2deg(cfg.max_correction_rad):.0f} deg)",
+            **base,
+        )
+    return ICPResult(T, fitness, rmse, True, it, len(src), n_in, True, "")
