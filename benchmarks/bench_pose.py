@@ -273,9 +273,11 @@ _THRESHOLDS = ("min_explained", "max_see_through", "min_explained_partial")
 _THRESHOLDS += ("max_see_through_partial", "beta_free", "beta_collide")
 
 
-def _search_key(cfg: ParticleFilterConfig) -> str:
-    """The config without the rejection thresholds: trials depend on it only."""
-    fields = {k: v for k, v in vars(cfg).items() if k not in _THRESHOLDS}
+def _search_key(cfg: ParticleFilterConfig, partial: bool) -> str:
+    """The config without the rejection thresholds (and, for a complete model, without
+    ``partial_retries``, which it does not use): trials depend on it only."""
+    skip = _THRESHOLDS if partial else (*_THRESHOLDS, "partial_retries")
+    fields = {k: v for k, v in vars(cfg).items() if k not in skip}
     return hashlib.sha256(repr(sorted(fields.items())).encode()).hexdigest()[:12]
 
 
@@ -288,8 +290,12 @@ def registration(assets, frames, partials, pf, seed, cache: Path, symmetric=True
     """
     models = {name: SplatModel.from_mesh(a.mesh) for name, a in assets.items()}
     samples = {name: a.mesh.sample(2000, seed=0) for name, a in assets.items()}
-    folder = cache / f"seed{seed}" / f"trials-{_search_key(pf.config)}"
-    folder.mkdir(parents=True, exist_ok=True)
+    folders = {
+        kind: cache / f"seed{seed}" / f"trials-{_search_key(pf.config, kind == 'partial')}"
+        for kind in ("full", "partial")
+    }
+    for folder in folders.values():
+        folder.mkdir(parents=True, exist_ok=True)
     trials = []
     for name, asset in assets.items():
         sym = getattr(asset, "symmetries", None)
@@ -300,7 +306,7 @@ def registration(assets, frames, partials, pf, seed, cache: Path, symmetric=True
                     kinds.append(("partial", partials[other][0]))
                 for kind, model in kinds:
                     key = f"{name}-{index:03d}-{other}-{kind}"
-                    path = folder / f"{key}.json"
+                    path = folders[kind] / f"{key}.json"
                     if path.exists():
                         trials.append(json.loads(path.read_text()))
                         continue

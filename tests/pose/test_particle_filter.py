@@ -78,12 +78,18 @@ def test_rejection_fires_in_free_space_and_under_the_table(scene):
     assert below > pf.config.beta_collide
 
 
+@pytest.fixture(scope="module")
+def right(scene):
+    """The right model registered with the defaults that bench_pose.py calibrates."""
+    frame, mask, table, model, _ = scene
+    return ParticleFilter().estimate(model, frame, mask, table, np.random.default_rng(4))
+
+
 @pytest.mark.parametrize("wrong", ["mustard_bottle", "cracker_box"])
-def test_a_wrong_model_is_rejected_and_the_right_one_accepted(scene, wrong):
-    frame, mask, table, model, truth = scene
+def test_a_wrong_model_is_rejected_and_the_right_one_accepted(scene, right, wrong):
+    frame, mask, table, _, _ = scene
     from lifelong_manip.sim.objects import builtin_object
 
-    right = ParticleFilter(FAST).estimate(model, frame, mask, table, np.random.default_rng(4))
     assert right.accepted, right.reason
     assert right.explained >= FAST.min_explained and right.see_through < FAST.max_see_through
     # The smaller mustard bottle explains too little of the bleach bottle; the larger
@@ -147,6 +153,8 @@ def test_bad_input_gives_reasons(scene):
         ParticleFilterConfig(min_explained=1.2)
     with pytest.raises(ValueError, match="n_verify must be >= 1"):
         ParticleFilterConfig(n_verify=0)
+    with pytest.raises(ValueError, match="partial_retries must be >= 0"):
+        ParticleFilterConfig(partial_retries=-1)
 
 
 def test_pose_metrics():
@@ -181,3 +189,24 @@ def test_scoring_helpers():
     assert roi_of_mask(mask, 0.3, mask.shape) == (17, 34, 16, 32)
     with pytest.raises(ValueError, match="mask is empty"):
         roi_of_mask(np.zeros((4, 4), bool), 0.3, (4, 4))
+
+
+def test_unknown_space_of_a_tsdf_model():
+    import trimesh
+
+    from lifelong_manip.pose.particle_filter import _unknown_space
+    from lifelong_manip.tsdf import TSDFConfig, TSDFVolume
+
+    vol = TSDFVolume.from_bounds(-np.full(3, 0.05), np.full(3, 0.05), TSDFConfig(voxel_size=0.002))
+    # Seen free everywhere but the half-space x < 0, never seen.
+    vol.tsdf[:] = vol.truncation
+    vol.weight[:] = 1.0
+    vol.carved[:] = 1
+    centres = vol.voxel_centers(np.indices(vol.shape).reshape(3, -1).T)
+    unseen = (centres[:, 0] < 0).reshape(vol.shape)
+    vol.weight[unseen] = 0.0
+    inside = _unknown_space(vol, 0.003)
+    points = np.array([[-0.02, 0.0, 0.0], [0.02, 0.0, 0.0], [0.002, 0.0, 0.0], [0.2, 0.0, 0.0]])
+    # In U; seen free; within the tolerance of U; outside the volume.
+    assert inside(points).tolist() == [True, False, True, False]
+    assert _unknown_space(trimesh.creation.box((0.1, 0.1, 0.1)), 0.003) is None

@@ -80,6 +80,13 @@ class ParticleFilterConfig:
         The same for a TSDF model, which may be partial: its unseen space explains
         observed points but cannot be rendered, and a model seen from one side
         lands less exactly, so both limits are looser.
+    partial_retries : int
+        For a TSDF model, when every checked hypothesis fails the tests, the
+        searches (with their restarts) run again from new starts at most this many
+        times: a model seen from one side lands in a wrong optimum more often than
+        a complete one. Off by default: on ``benchmarks/bench_pose.py`` one retry
+        did not accept more right one-side models and doubled the time spent on
+        wrong ones.
     unknown_tolerance : float
         For a TSDF model, an observed point within about this distance (m) of the
         model's unseen space counts as explained.
@@ -106,6 +113,7 @@ class ParticleFilterConfig:
     min_explained_partial: float = 0.86
     max_see_through_partial: float = 0.17
     unknown_tolerance: float = 0.003
+    partial_retries: int = 0
 
     def __post_init__(self) -> None:
         if self.n_particles < 2:
@@ -114,6 +122,8 @@ class ParticleFilterConfig:
             raise ValueError(f"n_iterations must be >= 1, got {self.n_iterations}")
         if self.n_restarts < 0:
             raise ValueError(f"n_restarts must be >= 0, got {self.n_restarts}")
+        if self.partial_retries < 0:
+            raise ValueError(f"partial_retries must be >= 0, got {self.partial_retries}")
         if self.n_verify < 1:
             raise ValueError(f"n_verify must be >= 1, got {self.n_verify}")
         if self.init_depth < 0:

@@ -495,41 +495,54 @@ class ParticleFilter:
         model_centre = splats.points.mean(axis=0).astype(np.float64)
         T_centre_obj = make_transform(np.eye(3), -model_centre)
         radius = float(np.max(np.linalg.norm(splats.points - model_centre, axis=1)))
-        # Restarts: a search whose best hypothesis explains too few of the observed
-        # pixels is run again from a new start; all searches' hypotheses go on to
-        # the rejection tests, best first.
-        for _ in range(cfg.n_restarts + 1):
-            searches.append(
-                self._search(splats, T_centre_obj, centroid, radius, camera, roi, observed, rng)
-            )
-            if searches[-1][0] >= cfg.restart_below * n_roi:
+        unknown = _unknown_space(model, cfg.unknown_tolerance)
+        # A TSDF model, perhaps seen from one side, lands in a wrong optimum more
+        # often: when every hypothesis it reached fails the tests, search again.
+        attempts = 1 + (cfg.partial_retries if unknown is not None else 0)
+        all_checks: list[HypothesisCheck] = []
+        for attempt in range(attempts):
+            # Restarts: a search whose best hypothesis explains too few of the
+            # observed pixels is run again from a new start; all searches'
+            # hypotheses go on to the rejection tests, best first.
+            found = []
+            for _ in range(cfg.n_restarts + 1):
+                found.append(
+                    self._search(splats, T_centre_obj, centroid, radius, camera, roi, observed, rng)
+                )
+                if found[-1][0] >= cfg.restart_below * n_roi:
+                    break
+            searches.extend(found)
+            # Candidates, best first: the best hypothesis of every search, then the
+            # final particles of all of them.
+            bests = sorted(((w, T) for w, T, _, _ in found), key=lambda wt: -wt[0])
+            particles = np.concatenate([p for _, _, p, _ in found])
+            weights = np.concatenate([w for _, _, _, w in found])
+            order = np.argsort(-weights, kind="stable")
+            candidates = np.concatenate([np.stack([T for _, T in bests]), particles[order]])
+            cand_w = np.concatenate([[w for w, _ in bests], weights[order]])
+            if bests[0][0] <= 0:
+                if attempt == 0:
+                    return reject("no hypothesis explains any observed pixel", roi)
                 break
-        # Candidates, best first: the best hypothesis of every search, then the final
-        # particles of all of them.
-        bests = sorted(((w, T) for w, T, _, _ in searches), key=lambda wt: -wt[0])
-        best_w = bests[0][0]
-        particles = np.concatenate([p for _, _, p, _ in searches])
-        weights = np.concatenate([w for _, _, _, w in searches])
-        order = np.argsort(-weights, kind="stable")
-        candidates = np.concatenate([np.stack([T for _, T in bests]), particles[order]])
-        cand_w = np.concatenate([[w for w, _ in bests], weights[order]])
-        if best_w <= 0:
-            return reject("no hypothesis explains any observed pixel", roi)
-        if scene is None:
-            c_world = camera.cam_to_world(centroid[None])[0]
-            bounds = np.stack([c_world - radius - 0.05, c_world + radius + 0.05])
-            scene = SceneTSDF.from_frame(frame, bounds_world=bounds, voxel_size=cfg.scene_voxel)
-        chosen = _distinct_best(candidates, cand_w, cfg.n_verify)
-        checks = self._verify(
-            splats,
-            candidates[chosen] @ T_centre_obj,
-            cand_w[chosen],
-            frame,
-            observed_px,
-            table,
-            scene,
-            _unknown_space(model, cfg.unknown_tolerance),
-        )
+            if scene is None:
+                c_world = camera.cam_to_world(centroid[None])[0]
+                bounds = np.stack([c_world - radius - 0.05, c_world + radius + 0.05])
+                scene = SceneTSDF.from_frame(frame, bounds_world=bounds, voxel_size=cfg.scene_voxel)
+            chosen = _distinct_best(candidates, cand_w, cfg.n_verify)
+            checks = self._verify(
+                splats,
+                candidates[chosen] @ T_centre_obj,
+                cand_w[chosen],
+                frame,
+                observed_px,
+                table,
+                scene,
+                unknown,
+            )
+            all_checks.extend(checks)
+            passed = [j for j, check in zip(chosen, checks, strict=True) if check.passed]
+            if passed:
+                break
         for j, check in zip(chosen, checks, strict=True):
             if check.passed:
                 T_cam_obj = candidates[j] @ T_centre_obj
@@ -547,9 +560,9 @@ class ParticleFilter:
                     len(searches),
                     check.explained,
                     check.see_through,
-                    tuple(checks),
+                    tuple(all_checks),
                 )
-        best = checks[0]
+        best = all_checks[0]
         partial = isinstance(model, TSDFVolume)
         need = cfg.min_explained_partial if partial else cfg.min_explained
         limit = cfg.max_see_through_partial if partial else cfg.max_see_through
@@ -566,7 +579,7 @@ class ParticleFilter:
             best.beta_collide,
             best.explained,
             best.see_through,
-            tuple(checks),
+            tuple(all_checks),
         )
 
 
