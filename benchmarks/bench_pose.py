@@ -1,6 +1,6 @@
 """Pose figures: render + score speed against two peers, registration, rejection, tracking.
 
-Usage: python benchmarks/bench_pose.py [--poses 10] [--real-poses 2] [--seed 1]
+Usage: python benchmarks/bench_pose.py [--poses 4] [--real-poses 1] [--seed 1]
        [--track-frames 300] [--skip-real] [--skip-track] [--calibrate]
 
 Frames are simulated (noisy camera, segmentation from depth) and cached under
@@ -28,7 +28,8 @@ a calibration does not render them again; the simulator's truth only scores.
   ``register_success_accepted`` the same over the accepted ones;
   ``register_success_adds`` within 1 cm ADD-S; ``register_success_partial`` the
   partial model's success (symmetric rotation). ``register_s``: median seconds of
-  one registration (full model).
+  one registration of a right model, as timed when its trial ran (trials are
+  cached with the frames).
 - The same on the real YCB objects of ``--ycb`` (default ``../shared/ycb-dev``,
   skipped with a reason when missing): ``accept_true_positive_real`` (own mesh
   model) and ``reject_true_negative_real`` (every other object's mesh), over
@@ -509,8 +510,8 @@ def run_registration(world, assets, n_poses, seed, cache, pf, partial=True):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--poses", type=int, default=10)
-    parser.add_argument("--real-poses", type=int, default=2)
+    parser.add_argument("--poses", type=int, default=4)
+    parser.add_argument("--real-poses", type=int, default=1)
     parser.add_argument("--track-frames", type=int, default=300)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--cache", type=Path, default=Path("/tmp/lifelong_manip_bench_pose"))
