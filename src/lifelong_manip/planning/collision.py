@@ -1,24 +1,34 @@
 """Fast collision checking of the arms against the cell, each other, and the object estimate.
 
 Each arm's collision meshes (``RobotModel.chains[arm].geometry``, link frames)
-are covered by spheres once, when a :class:`CollisionModel` is built:
+are covered by spheres once, when a :class:`CollisionModel` is built (and
+cached on disk by mesh content):
 
-- the triangles of a link mesh, and grid points inside its convex hull, are clustered; every
-  sphere's radius is the largest distance from its centre to any vertex of the
-  triangles and inside points assigned to it, so each triangle lies inside one
-  sphere and the union of a link's spheres contains the link's mesh;
+- a link mesh's triangles are split to edges of at most ``_MAX_EDGE``; candidate
+  centres are grid points inside the mesh's convex hull, each with the radius
+  of its largest ball inside the hull plus a common bloat; a greedy set cover
+  picks centres until every triangle lies inside one sphere, with the smallest
+  bloat (bisection) for which about one sphere per ``_SPHERE_STEP`` of the
+  link's extent suffices; each radius is then shrunk to the farthest vertex of
+  its triangles. The union of a link's spheres contains the link's surface;
 - the parallel gripper's fingers are covered in the hand's frame over their
-  whole stroke (the vertices at both ends of the prismatic joint), so the
-  spheres hold the fingers at any opening.
+  whole stroke (each triangle at both ends of the prismatic joint is one
+  element), so the spheres hold the fingers at any opening.
 
 A state is in collision when a sphere comes within ``margin`` of a static box
 (the table, torso, camera mast and housing, the bin's floor and walls, and the
-floor), of a sphere of the other arm, of a non-adjacent link sphere of the same
-arm, or of an obstacle point; or when a point of the held object's estimate
-(moving with the tool) comes within ``margin`` of a static box, of the other
-arm's spheres or of the holding arm's links below the wrist. Because the
-spheres contain the meshes, every state whose exact mesh distance to any of
-these is below ``margin`` is flagged: the check never misses a collision.
+floor), of a sphere of the other arm, of a sphere of a link of the same arm
+three or more joints away, or of an obstacle point; or when a point of the held
+object's estimate (moving with the tool) comes within its margin of a static
+box, of the other arm's spheres or of the holding arm's links below the wrist.
+The arm's base link is checked against the other arm only (it stands on the
+table).
+
+Criterion against an exact check: because the spheres contain the meshes,
+every state whose exact mesh distance (triangle meshes, any finger opening)
+to the cell's boxes, the other arm's meshes or the covered link pairs is
+below ``margin`` is flagged. The check never misses a collision; it may flag
+states with a little more clearance (false alarms).
 
 Forward kinematics and all the tests run in one numba kernel per state
 (:func:`_state_code`); a joint-space segment is checked at a fixed resolution
