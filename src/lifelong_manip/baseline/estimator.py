@@ -36,6 +36,7 @@ import time
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+import numba as nb
 import numpy as np
 
 from ..geometry.frame import RGBDFrame
@@ -269,15 +270,17 @@ class OccupancyEstimator:
         if robot_mask is not None:
             depth = np.where(robot_mask, np.float32(0.0), depth)
         obj_mask = self._pixels_in_grid(depth, camera, predicted)
-        source = camera.depth_to_points(depth, mask=obj_mask, frame="world")
+        source, normals = _points_and_normals(depth, camera, obj_mask)
+        R = camera.T_world_cam[:3, :3]
         result = icp_point_to_plane(
-            source,
+            source @ R.T + camera.T_world_cam[:3, 3],
             points,
             grid.surface_points()[1],
             predicted,
             camera_position=camera.position,
             config=cfg.icp,
             rng=self.rng,
+            source_normals=normals @ R.T,
         )
         if not result.ok:
             return failed(result.reason, result.fitness)
@@ -304,24 +307,81 @@ class OccupancyEstimator:
         lo, hi = self.grid.bounds
         lo = lo - self.config.box_margin
         hi = hi + self.config.box_margin
-        T_obj_cam = invert_transform(T_world_obj) @ camera.T_world_cam
-        mask = np.zeros(depth.shape, dtype=bool)
-        window = _box_window(camera, camera.T_cam_world @ T_world_obj, lo, hi)
-        u0, u1, v0, v1 = window
-        if u1 <= u0 or v1 <= v0:
-            return mask
-        sub = depth[v0:v1, u0:u1]
-        v, u = np.nonzero(sub > 0)
-        if len(v) == 0:
-            return mask
-        z = sub[v, u].astype(np.float64)
-        u = u + u0
-        v = v + v0
-        p = np.stack([(u - camera.cx) / camera.fx * z, (v - camera.cy) / camera.fy * z, z], 1)
-        q = p @ T_obj_cam[:3, :3].T + T_obj_cam[:3, 3]
-        inside = np.all((q >= lo) & (q <= hi), axis=1)
-        mask[v[inside], u[inside]] = True
-        return mask
+        T_cam_obj = camera.T_cam_world @ T_world_obj
+        window = np.asarray(_box_window(camera, T_cam_obj, lo, hi), np.int64)
+        return _pixels_in_box(
+            np.ascontiguousarray(depth, dtype=np.float32),
+            camera.fx,
+            camera.fy,
+            camera.cx,
+            camera.cy,
+            invert_transform(T_cam_obj),
+            lo,
+            hi,
+            window,
+        )
+
+
+@nb.njit(parallel=True, cache=True)
+def _pixels_in_box(depth, fx, fy, cx, cy, T_obj_cam, lo, hi, window):
+    """Pixels of ``window = (u0, u1, v0, v1)`` whose points lie in the box ``[lo, hi]``.
+
+    Numba, parallel over rows. ``depth (H, W) float32`` (0 = invalid, never inside),
+    ``T_obj_cam (4, 4)``; returns ``(H, W) bool``.
+    """
+    height, width = depth.shape
+    mask = np.zeros((height, width), dtype=np.bool_)
+    R, t = T_obj_cam[:3, :3], T_obj_cam[:3, 3]
+    for v in nb.prange(window[2], window[3]):
+        for u in range(window[0], window[1]):
+            z = depth[v, u]
+            if not z > 0:
+                continue
+            x = (u - cx) / fx * z
+            y = (v - cy) / fy * z
+            inside = True
+            for a in range(3):
+                p = R[a, 0] * x + R[a, 1] * y + R[a, 2] * z + t[a]
+                inside = inside and lo[a] <= p <= hi[a]
+            mask[v, u] = inside
+    return mask
+
+
+def _points_and_normals(depth, camera, mask, max_jump: float = 0.02, step: int = 3):
+    """Camera-frame points and unit normals ``(n, 3), (n, 3)`` of the mask's pixels.
+
+    Normals from central differences ``step`` pixels wide of the back-projected
+    depth image, turned towards the camera; pixels whose four neighbours are not
+    all valid and within ``max_jump`` (m) of their depth get the viewing direction
+    instead. Vectorised
+    numpy over the mask's bounding box.
+    """
+    v, u = np.nonzero(mask)
+    if len(v) == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    v0, v1 = max(v.min() - 1, 0), min(v.max() + 2, depth.shape[0])
+    u0, u1 = max(u.min() - 1, 0), min(u.max() + 2, depth.shape[1])
+    s = int(step)
+    z = np.zeros((v1 - v0 + 2 * s, u1 - u0 + 2 * s))
+    z[s:-s, s:-s] = depth[v0:v1, u0:u1]
+    vv, uu = np.mgrid[v0 - s : v1 + s, u0 - s : u1 + s]
+    P = np.stack([(uu - camera.cx) / camera.fx * z, (vv - camera.cy) / camera.fy * z, z], -1)
+    a, b = v - v0 + s, u - u0 + s
+    pts = P[a, b]
+    dx = P[a, b + s] - P[a, b - s]
+    dy = P[a + s, b] - P[a - s, b]
+    n = np.cross(dx, dy)
+    zc = z[a, b]
+    good = np.ones(len(a), bool)
+    for da, db in ((0, s), (0, -s), (s, 0), (-s, 0)):
+        zn = z[a + da, b + db]
+        good &= (zn > 0) & (np.abs(zn - zc) < max_jump)
+    norm = np.linalg.norm(n, axis=1)
+    good &= norm > 0
+    view = -pts / np.linalg.norm(pts, axis=1, keepdims=True)
+    n = np.where(good[:, None], n / np.where(norm > 0, norm, 1.0)[:, None], view)
+    n[np.einsum("ij,ij->i", n, view) < 0] *= -1
+    return pts, n
 
 
 def _box_window(camera, T_cam_obj, lo, hi) -> tuple[int, int, int, int]:

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..geometry.se3 import invert_transform, make_transform, so3_exp
+from ..geometry.se3 import invert_transform, make_transform, so3_exp, so3_log
 
 __all__ = ["ICPConfig", "ICPResult", "icp_point_to_plane"]
 
@@ -60,6 +60,18 @@ class ICPConfig:
         A result farther than this from the initial pose is refused (the fit ran off).
     max_source : int
         The source is thinned to at most this many points (seeded).
+    prior_sigma_m, prior_sigma_rad : float
+        The initial pose (the hand's prediction) as a Gaussian prior of these
+        standard deviations on the correction; ``0`` turns it off. In directions
+        the visible surface constrains, thousands of residuals outweigh it; in
+        the directions it leaves free (a face seen edge-on, a turning box whose
+        visible faces are all parallel to the motion) the fit keeps to the hand's
+        motion instead of sliding.
+    residual_sigma : float
+        Standard deviation (m) of a point-to-plane residual, which scales the
+        prior against the data.
+    max_normal_angle : float
+        Largest angle (rad) between paired normals, when the source has normals.
     """
 
     max_iterations: int = 30
@@ -73,6 +85,10 @@ class ICPConfig:
     max_correction_m: float = 0.03
     max_correction_rad: float = float(np.deg2rad(15.0))
     max_source: int = 3000
+    prior_sigma_m: float = 0.002
+    prior_sigma_rad: float = float(np.deg2rad(1.0))
+    residual_sigma: float = 0.0015
+    max_normal_angle: float = float(np.deg2rad(60.0))
 
     def __post_init__(self) -> None:
         if self.max_iterations < 1:
@@ -135,6 +151,7 @@ def icp_point_to_plane(
     config: ICPConfig | None = None,
     rng: np.random.Generator | None = None,
     tree: cKDTree | None = None,
+    source_normals: np.ndarray | None = None,
 ) -> ICPResult:
     """Register observed points to a model's surface, point to plane.
 
@@ -155,6 +172,10 @@ def icp_point_to_plane(
     tree : scipy.spatial.cKDTree, optional
         A tree of ``target_points`` built by the caller (only used without
         ``camera_position``, which selects a subset).
+    source_normals : (n, 3) float, optional
+        Unit normals of the source (world frame, e.g. from the depth image); pairs
+        whose normals differ by more than ``config.max_normal_angle`` are dropped
+        (a face turning into view is then not pulled onto the edge of another).
 
     Returns
     -------
@@ -185,11 +206,22 @@ def icp_point_to_plane(
 
     if len(src) < cfg.min_points:
         return fail(f"no object points: {len(src)} observed, need {cfg.min_points}")
+    src_n = None
+    if source_normals is not None:
+        src_n = _check(source_normals, "source_normals")
+        if len(src_n) != len(src):
+            raise ValueError(
+                f"source_normals must have shape ({len(src)}, 3) like source_world, "
+                f"got {src_n.shape}"
+            )
     if len(src) > cfg.max_source:
         if rng is not None:
-            src = src[rng.choice(len(src), cfg.max_source, replace=False)]
+            pick = rng.choice(len(src), cfg.max_source, replace=False)
         else:
-            src = src[:: int(np.ceil(len(src) / cfg.max_source))]
+            pick = np.arange(0, len(src), int(np.ceil(len(src) / cfg.max_source)))
+        src = src[pick]
+        src_n = None if src_n is None else src_n[pick]
+    cos_max = float(np.cos(cfg.max_normal_angle))
     if camera_position is not None:
         c_obj = (
             invert_transform(T0)[:3, :3] @ np.asarray(camera_position, float)
@@ -203,6 +235,12 @@ def icp_point_to_plane(
     tree = tree if tree is not None else cKDTree(tgt)
 
     T_obj_world = invert_transform(T0)
+    prior = None
+    if cfg.prior_sigma_m > 0 and cfg.prior_sigma_rad > 0:
+        s2 = cfg.residual_sigma**2
+        prior = np.array(
+            [s2 / cfg.prior_sigma_rad**2] * 3 + [s2 / cfg.prior_sigma_m**2] * 3, dtype=np.float64
+        )
     threshold = cfg.max_distance
     converged = False
     rmse, n_in, it, n_prev = float("inf"), 0, 0, -1
@@ -210,6 +248,9 @@ def icp_point_to_plane(
         q = src @ T_obj_world[:3, :3].T + T_obj_world[:3, 3]
         dist, nn = tree.query(q, distance_upper_bound=threshold)
         keep = np.isfinite(dist)
+        if src_n is not None:
+            qn = src_n @ T_obj_world[:3, :3].T
+            keep[keep] &= np.einsum("ij,ij->i", qn[keep], nrm[nn[keep]]) > cos_max
         n_in = int(keep.sum())
         if n_in < max(6, int(cfg.min_fitness * len(src))):
             return fail(
@@ -229,6 +270,11 @@ def icp_point_to_plane(
         Jw = J * w[:, None]
         H = Jw.T @ J + 1e-9 * np.eye(6)
         g = Jw.T @ r
+        if prior is not None:
+            D_acc = T_obj_world @ T0  # the correction so far, on the object side
+            xi = np.concatenate([so3_log(D_acc[:3, :3]), D_acc[:3, 3]])
+            H = H + np.diag(prior)
+            g = g + prior * xi
         try:
             delta = -np.linalg.solve(H, g)
         except np.linalg.LinAlgError:
@@ -250,6 +296,9 @@ def icp_point_to_plane(
     q = src @ T_obj_world[:3, :3].T + T_obj_world[:3, 3]
     dist, nn = tree.query(q, distance_upper_bound=threshold)
     keep = np.isfinite(dist)
+    if src_n is not None:
+        qn = src_n @ T_obj_world[:3, :3].T
+        keep[keep] &= np.einsum("ij,ij->i", qn[keep], nrm[nn[keep]]) > cos_max
     n_in = int(keep.sum())
     if n_in:
         r = np.einsum("ij,ij->i", nrm[nn[keep]], q[keep] - tgt[nn[keep]])

@@ -76,6 +76,8 @@ FREE, UNSEEN, OCCUPIED = -1, 0, 1
 #: ``misses`` of the cells under the table: never outvoted.
 _BELOW_TABLE = np.uint16(60000)
 _CAP = 60000
+#: Levels of the footprint-minimum table: footprints up to 64 pixels wide in O(1).
+_TABLE_LEVELS = 7
 
 
 @dataclass(frozen=True)
@@ -126,7 +128,7 @@ _BYTES_PER_CELL = 2 + 2 + 1 + 12 + 12
 
 @nb.njit(parallel=True, cache=True, nogil=True)
 def _carve_kernel(
-    misses, hit_now, origin, cell, T_cam_obj, fx, fy, cx, cy, depth, is_obj, support, margin
+    misses, hit_now, origin, cell, T_cam_obj, fx, fy, cx, cy, depth, mins, is_obj, support, margin
 ):
     """Count a miss for every cell the frame sees through (numba, parallel over x slices).
 
@@ -142,8 +144,12 @@ def _carve_kernel(
     camera above the plane, passes whatever its depth: the part of its ray above
     the plane lies in front of what it sees (free), the part below is not the
     object. Without this, the cells next to the table (whose footprints reach the
-    table just behind them) would never be carved. Returns the number of cells
-    carved.
+    table just behind them) would never be carved.
+
+    ``mins (L, H, W)`` is the sparse table of :func:`_min_table`: a footprint of
+    side up to ``2^(L-1)`` is tested in constant time, and pixel by pixel only
+    when that test fails and the support plane may excuse some of its pixels.
+    Returns the number of cells carved.
     """
     nx, ny, nz = misses.shape
     height, width = depth.shape
@@ -185,6 +191,27 @@ def _carve_kernel(
                     continue
                 # The cell's farthest corner along the optical axis, plus the noise margin.
                 need = z + half * (abs(R[2, 0]) + abs(R[2, 1]) + abs(R[2, 2])) + margin
+                side = u1 - u0 + 1
+                if v1 - v0 + 1 > side:
+                    side = v1 - v0 + 1
+                level = 0
+                while (2 << level) <= side:
+                    level += 1
+                if level < mins.shape[0]:
+                    p = 1 << level
+                    ua = u1 - p + 1
+                    va = v1 - p + 1
+                    m = min(
+                        min(mins[level, v0, u0], mins[level, v0, ua]),
+                        min(mins[level, va, u0], mins[level, va, ua]),
+                    )
+                    if m > need:
+                        if misses[i, j, k] < 60000:
+                            misses[i, j, k] += 1
+                        carved[i] += 1
+                        continue
+                    if not use_support:
+                        continue
                 ok = True
                 for vv in range(v0, v1 + 1):
                     for uu in range(u0, u1 + 1):
@@ -205,6 +232,29 @@ def _carve_kernel(
                         misses[i, j, k] += 1
                     carved[i] += 1
     return carved.sum()
+
+
+def _min_table(depth: np.ndarray, levels: int) -> np.ndarray:
+    """Sparse table of square minima, ``(levels, H, W) float32``.
+
+    ``table[k, v, u]`` is the minimum of ``depth`` over the ``2^k x 2^k`` square
+    whose top-left pixel is ``(v, u)`` (clipped at the image's edges), so that the
+    minimum over any square of side ``s`` is that of four entries of level
+    ``floor(log2 s)``. Vectorised numpy.
+    """
+    height, width = depth.shape
+    table = np.empty((levels, height, width), dtype=np.float32)
+    table[0] = depth
+    for k in range(1, levels):
+        h = 1 << (k - 1)
+        prev = table[k - 1]
+        cur = prev.copy()
+        if h < width:
+            np.minimum(cur[:, :-h], prev[:, h:], out=cur[:, :-h])
+        if h < height:
+            np.minimum(cur[:-h, :], cur[h:, :], out=cur[:-h, :])
+        table[k] = cur
+    return table
 
 
 class OccupancyGrid:
@@ -509,6 +559,7 @@ class OccupancyGrid:
                 camera.cx,
                 camera.cy,
                 np.ascontiguousarray(depth),
+                _min_table(depth, _TABLE_LEVELS),
                 np.ascontiguousarray(obj),
                 self.support,
                 float(self.config.carve_margin),
