@@ -72,16 +72,22 @@ def in_hand():
     err a little every frame.
     """
     rng = np.random.default_rng(1)
-    cam = camera_at((0.65, 0.0, 0.5), target=(0.0, 0.0, 0.1))
+    cam = camera_at((0.65, 0.0, 0.5), target=(0.0, 0.0, 0.1), size=(320, 240), f=420.0)
     start = box_pose(EXT, yaw=0.4)
     poses = [start]
     for k in range(1, 13):
         R = rotation_about_axis(np.array([0.0, 0.0, 1.0]), np.deg2rad(5.0 * k)) @ start[:3, :3]
         poses.append(make_transform(R, start[:3, 3] + [0.0, 0.0, 0.006 * k]))
-    ee = [poses[0]]
-    for k in range(1, len(poses)):
-        noise = se3_exp(np.array([0.001, -0.001, 0.0, np.deg2rad(0.5), 0.0, 0.0]))
-        ee.append(poses[k] @ np.linalg.inv(poses[k - 1]) @ ee[-1] @ noise)
+    # The hand holds the box at a fixed grasp; its forward kinematics err by about
+    # 1.5 mm and 0.6 degrees, independently every frame (as in bench_pose.py).
+    grasp = se3_exp(np.array([0.0, 0.01, 0.05, 0.1, 0.0, 0.0]))
+    noise_rng = np.random.default_rng(2)
+    ee = []
+    for T in poses:
+        xi = np.concatenate(
+            [noise_rng.normal(0, 0.0015, 3), noise_rng.normal(0, np.deg2rad(0.6), 3)]
+        )
+        ee.append(T @ grasp @ se3_exp(xi))
     frames, masks = [], []
     for k, T in enumerate(poses):
         f, m = frame_of(cam, EXT, T, table=k == 0, noise=0.0005, rng=rng)
@@ -97,13 +103,17 @@ def test_the_baseline_tracks_an_in_hand_turn(in_hand):
     T_box_obj = np.linalg.inv(poses[0]) @ est.T_world_obj
     v0 = est.estimate().volume
     est.grasped(ee[0])
+    errors, open_loop = [], []
     for k in range(1, len(poses)):
         r = est.update(frames[k], ee[k])
         assert r.ok, r.reason
-        mm, deg = _errors(r.T_world_obj, poses[k] @ T_box_obj)
-        assert mm < 3e-3 and deg < 2.0, (k, mm, deg)
-        open_mm, _ = _errors(ee[k] @ np.linalg.inv(ee[0]) @ poses[0] @ T_box_obj, r.T_world_obj)
-    assert open_mm > 5e-3  # the hand alone would have drifted
+        errors.append(_errors(r.T_world_obj, poses[k] @ T_box_obj))
+        hand = ee[k] @ np.linalg.inv(ee[0]) @ poses[0] @ T_box_obj
+        open_loop.append(_errors(hand, poses[k] @ T_box_obj))
+    errors, open_loop = np.array(errors), np.array(open_loop)
+    assert errors[:, 0].max() < 3e-3 and errors[:, 1].max() < 1.5, errors
+    # Better than following the hand alone.
+    assert np.all(errors.mean(axis=0) < open_loop.mean(axis=0)), (errors, open_loop)
     e = est.estimate()
     assert isinstance(e, ObjectEstimate)
     assert e.volume < v0

@@ -347,13 +347,17 @@ def _pixels_in_box(depth, fx, fy, cx, cy, T_obj_cam, lo, hi, window):
     return mask
 
 
-def _points_and_normals(depth, camera, mask, max_jump: float = 0.02, step: int = 3):
+def _points_and_normals(
+    depth, camera, mask, max_jump: float = 0.02, step: int = 3, drop_edges: bool = False
+):
     """Camera-frame points and unit normals ``(n, 3), (n, 3)`` of the mask's pixels.
 
     Normals from central differences ``step`` pixels wide of the back-projected
     depth image, turned towards the camera; pixels whose four neighbours are not
-    all valid and within ``max_jump`` (m) of their depth get the viewing direction
-    instead. Vectorised
+    all valid and within ``max_jump`` (m) of their depth are left out with
+    ``drop_edges`` (a depth camera blurs its edges: near a silhouette a pixel may
+    carry its neighbour's depth, and a face seen edge-on is all edge), or get the
+    viewing direction as normal. Vectorised
     numpy over the mask's bounding box.
     """
     v, u = np.nonzero(mask)
@@ -381,6 +385,8 @@ def _points_and_normals(depth, camera, mask, max_jump: float = 0.02, step: int =
     view = -pts / np.linalg.norm(pts, axis=1, keepdims=True)
     n = np.where(good[:, None], n / np.where(norm > 0, norm, 1.0)[:, None], view)
     n[np.einsum("ij,ij->i", n, view) < 0] *= -1
+    if drop_edges:
+        return pts[good], n[good]
     return pts, n
 
 

@@ -72,6 +72,19 @@ class ICPConfig:
         prior against the data.
     max_normal_angle : float
         Largest angle (rad) between paired normals, when the source has normals.
+    degeneracy_ratio : float
+        Directions of the data's information matrix (rotations scaled by the
+        model's RMS radius) with an eigenvalue under this fraction of the largest are left at the
+        hand's prediction: no increment along them (the degeneracy handling of
+        Zhang et al. 2016). ``0`` (the default) turns it off: on clean views it
+        throws information away, and the incidence weights below deal with the
+        biased edge-on faces that made it look useful.
+    incidence_power : float
+        With source normals and the camera's position, a pair is weighted by the
+        cosine of the source point's incidence angle to this power: a face seen
+        edge-on, whose pixels a depth camera blurs with its neighbours', pulls
+        little, and the directions only it constrains keep to the hand's
+        prediction through the prior. ``0`` turns it off.
     """
 
     max_iterations: int = 30
@@ -89,6 +102,8 @@ class ICPConfig:
     prior_sigma_rad: float = float(np.deg2rad(1.0))
     residual_sigma: float = 0.0015
     max_normal_angle: float = float(np.deg2rad(60.0))
+    degeneracy_ratio: float = 0.0
+    incidence_power: float = 2.0
 
     def __post_init__(self) -> None:
         if self.max_iterations < 1:
@@ -222,6 +237,11 @@ def icp_point_to_plane(
         src = src[pick]
         src_n = None if src_n is None else src_n[pick]
     cos_max = float(np.cos(cfg.max_normal_angle))
+    incidence = None
+    if src_n is not None and cfg.incidence_power > 0 and camera_position is not None:
+        view = np.asarray(camera_position, float) - src
+        view /= np.linalg.norm(view, axis=1, keepdims=True)
+        incidence = np.clip(np.einsum("ij,ij->i", src_n, view), 0.0, 1.0) ** cfg.incidence_power
     if camera_position is not None:
         c_obj = (
             invert_transform(T0)[:3, :3] @ np.asarray(camera_position, float)
@@ -233,6 +253,9 @@ def icp_point_to_plane(
     if len(tgt) < 10:
         return fail(f"the model has {len(tgt)} surface points facing the camera, need 10")
     tree = tree if tree is not None else cKDTree(tgt)
+    # The model's size, which makes rotations and translations comparable.
+    length = float(np.sqrt(np.mean(np.sum((tgt - tgt.mean(axis=0)) ** 2, axis=1))))
+    length = max(length, 1e-3)
 
     T_obj_world = invert_transform(T0)
     prior = None
@@ -266,6 +289,8 @@ def icp_point_to_plane(
         r = np.einsum("ij,ij->i", n, qk - p)
         scale = max(threshold, 1e-6)
         w = np.where(np.abs(r) < scale, (1.0 - (r / scale) ** 2) ** 2, 0.0)
+        if incidence is not None:
+            w = w * incidence[keep]
         J = np.concatenate([np.cross(qk, n), n], axis=1)  # d r / d (omega, v)
         Jw = J * w[:, None]
         H = Jw.T @ J + 1e-9 * np.eye(6)
@@ -279,6 +304,8 @@ def icp_point_to_plane(
             delta = -np.linalg.solve(H, g)
         except np.linalg.LinAlgError:
             return fail("the normal equations are singular", n_in / len(src), rmse, False, it, n_in)
+        if cfg.degeneracy_ratio > 0:
+            delta = _freeze_weak_directions(Jw.T @ J, delta, cfg.degeneracy_ratio, length)
         D = make_transform(so3_exp(delta[:3]), delta[3:])
         T_obj_world = D @ T_obj_world
         prev_rmse, prev_in = rmse, n_prev
@@ -322,3 +349,24 @@ def icp_point_to_plane(
             **base,
         )
     return ICPResult(T, fitness, rmse, True, it, len(src), n_in, True, "")
+
+
+def _freeze_weak_directions(
+    H: np.ndarray, delta: np.ndarray, ratio: float, length: float
+) -> np.ndarray:
+    """``delta (6,)`` (omega, v) without its parts along the weak eigenvectors of ``H (6, 6)``.
+
+    Rotations are scaled by ``length`` (m, the model's RMS radius) so that both
+    halves compare.
+    """
+    S = np.diag([length, length, length, 1.0, 1.0, 1.0])
+    Hs = np.linalg.inv(S) @ H @ np.linalg.inv(S)  # information of (omega * 0.1, v)
+    w, V = np.linalg.eigh(0.5 * (Hs + Hs.T))
+    # Only sliding (mostly translational) directions: a turn the data leaves free is
+    # rarer, and the hand's rotation error accumulates faster than its translation's.
+    weak = (w < ratio * max(w[-1], 1e-12)) & (np.sum(V[3:] ** 2, axis=0) > 0.5)
+    if not weak.any():
+        return delta
+    ds = S @ delta
+    ds = ds - V[:, weak] @ (V[:, weak].T @ ds)
+    return np.linalg.solve(S, ds)
