@@ -25,12 +25,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import time
 
 import numpy as np
 import pybullet as p
 
+from _common import cpu_model  # benchmarks/ is on sys.path when run as a script
 from lifelong_manip.geometry.se3 import rotation_about_axis
 from lifelong_manip.robot import RobotState, default_arm_specs, default_camera
 from lifelong_manip.sim.backend import SimRobot
@@ -38,17 +38,6 @@ from lifelong_manip.sim.rendering import connect, render
 from lifelong_manip.sim.robot import load_arm
 from lifelong_manip.sim.tasks import Task
 from lifelong_manip.sim.world import SimWorld
-
-
-def _cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    for line in out.splitlines():
-        if line.startswith("Model name"):
-            return line.split(":", 1)[1].strip()
-    return "unknown"
 
 
 def _top_down(xyz):
@@ -172,7 +161,7 @@ def main() -> None:
         "exec_success": bool(result.success),
         "renderer": "egl" if world.client.egl else "tiny",
     }
-    print(f"CPU: {_cpu_model()}, {os.cpu_count()} logical cores; renderer {fig['renderer']}")
+    print(f"CPU: {cpu_model()}, {os.cpu_count()} logical cores; renderer {fig['renderer']}")
     print(f"{'figure':18s} {'value':>10s}  goal")
     goals = {"realtime_factor": ">= 0.5", "mask_ms": "<= 15"}
     for key, value in fig.items():

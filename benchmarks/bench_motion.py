@@ -22,28 +22,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from _common import cpu_model  # benchmarks/ is on sys.path when run as a script
 from lifelong_manip.planning.collision import AttachedObject, CollisionModel
 from lifelong_manip.planning.motion import MotionPlanner
 from lifelong_manip.planning.roadmap import RoadmapConfig, load_or_build
 from lifelong_manip.robot import RobotModel, StaticCell, default_camera
-
-
-def cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    for line in out.splitlines():
-        if line.startswith("Model name"):
-            return line.split(":", 1)[1].strip()
-    return "unknown"
 
 
 def top_down(xyz, yaw=0.0):

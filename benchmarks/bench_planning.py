@@ -26,30 +26,19 @@ import argparse
 import json
 import logging
 import os
-import subprocess
 import time
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 
+from _common import cpu_model  # benchmarks/ is on sys.path when run as a script
 from lifelong_manip.planning import ManipulationPlanner, MotionPlanner, ObjectEstimate, execute_plan
 from lifelong_manip.robot import RobotModel
 from lifelong_manip.sim.backend import SimRobot
 from lifelong_manip.sim.objects import builtin_object
 from lifelong_manip.sim.tasks import paper_protocol
 from lifelong_manip.sim.world import SimWorld
-
-
-def _cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    for line in out.splitlines():
-        if line.startswith("Model name"):
-            return line.split(":", 1)[1].strip()
-    return "unknown"
 
 
 def main() -> None:
@@ -78,7 +67,7 @@ def main() -> None:
     if args.only:
         tasks = [t for t in tasks if t.index in args.only]
     print(
-        f"CPU: {_cpu_model()}, {os.cpu_count()} logical cores; roadmaps ready in {roadmaps_s:.1f} s"
+        f"CPU: {cpu_model()}, {os.cpu_count()} logical cores; roadmaps ready in {roadmaps_s:.1f} s"
     )
     print(
         f"{'task':>4s} {'object':16s} {'face':>4s} {'plan':>6s} {'actions':28s} {'exec':>6s} result"

@@ -56,7 +56,6 @@ import hashlib
 import json
 import logging
 import os
-import subprocess
 import time
 import zlib
 from dataclasses import replace
@@ -64,6 +63,7 @@ from pathlib import Path
 
 import numpy as np
 
+from _common import cpu_model  # benchmarks/ is on sys.path when run as a script
 from lifelong_manip.geometry.camera import CameraModel
 from lifelong_manip.geometry.frame import RGBDFrame
 from lifelong_manip.geometry.plane import Plane
@@ -476,15 +476,6 @@ def tracking(world, n_frames, rng):
 
 
 # ------------------------------------------------------------------------- main
-def _cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    for line in out.splitlines():
-        if line.startswith("Model name:"):
-            return line.split(":", 1)[1].strip()
-    return "unknown"
 
 
 def _ycb_assets(folder: Path):
@@ -575,7 +566,7 @@ def main() -> None:
         )
     else:
         print(f"real objects skipped: {real_reason or '--skip-real'}")
-    print(f"CPU: {_cpu_model()}, {os.cpu_count()} logical cores")
+    print(f"CPU: {cpu_model()}, {os.cpu_count()} logical cores")
     print(
         f"render + score 625 poses, object at {out['distance_m']:.2f} m, RoI "
         f"{out['roi'][2]}x{out['roi'][3]}, {out['n_points']} model points"

@@ -55,7 +55,6 @@ import hashlib
 import json
 import logging
 import resource
-import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -63,6 +62,7 @@ from pathlib import Path
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from _common import cpu_model  # benchmarks/ is on sys.path when run as a script
 from lifelong_manip.experiments import object_folders, render_object_recording, render_recording
 from lifelong_manip.recognition import (
     ColorShapeSizeExtractor,
@@ -85,17 +85,6 @@ CAL_DELTAS = np.round(np.arange(0.02, 0.1201, 0.01), 4)
 def _rss_mb() -> float:
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * resource.getpagesize() / 2**20
-
-
-def cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    for line in out.splitlines():
-        if line.startswith("Model name"):
-            return line.split(":", 1)[1].strip()
-    return "unknown"
 
 
 def builtin_recording(seed: int, views: int, cache: Path):

@@ -153,8 +153,41 @@ class ManipulationPlanner:
         return None
 
     # ------------------------------------------------------------ helpers
-    def _ik(self, arm: str, T: np.ndarray, seed: np.ndarray | None) -> np.ndarray | None:
+    def _ik(
+        self, arm: str, T: np.ndarray, seed: np.ndarray | None, free: bool = True
+    ) -> np.ndarray | None:
+        """IK of the tool; with ``free``, a solution clear of the cell and the other arm at home.
+
+        Poses inside the target region (``free=False``) come closer to its walls
+        than the collision margin and are checked by the fine model instead.
+        """
+        if free:
+            return self.motion.inverse_kinematics(arm, T, q_seed=seed)
         return self.model.inverse_kinematics(arm, T, q_seed=seed, max_iters=80)
+
+    def _ik_close(
+        self, arm: str, T: np.ndarray, seed: np.ndarray | None, attached=None, n_seeds: int = 8
+    ) -> np.ndarray | None:
+        """IK of a pose close to the cell (in the region): free by the fine model.
+
+        Seeds: ``seed``, then the roadmap nodes whose tool is nearest the target,
+        then the robot model's own; the first solution clear by the fine model's
+        margin (with the held object, if given) is returned.
+        """
+        chain = self.model.chains[arm]
+        link = self.model.specs[arm].tool.link
+        seeds = [] if seed is None else [np.asarray(seed, dtype=np.float64)]
+        xyz = self.motion.tool_positions(arm)
+        order = np.argsort(np.linalg.norm(xyz - T[:3, 3], axis=1))[:n_seeds]
+        seeds += list(self.motion.roadmap(arm).nodes[order])
+        for s in seeds:
+            q = chain.inverse_kinematics(link, T, [s])
+            if q is not None and not self.fine.in_collision(arm, q, attached=attached):
+                return q
+        q = self.model.inverse_kinematics(arm, T, q_seed=seed, max_iters=80)
+        if q is not None and not self.fine.in_collision(arm, q, attached=attached):
+            return q
+        return None
 
     def _attached(self, arm: str, est: ObjectEstimate, T_world_tool: np.ndarray) -> AttachedObject:
         T_tool_obj = invert_transform(T_world_tool) @ est.T_world_obj
@@ -216,7 +249,7 @@ class ManipulationPlanner:
         self, est: ObjectEstimate, arm: str, tool: str, T_obj_tool, T, q_from
     ) -> _Pick | None:
         cfg = self.config
-        q_grasp = self._ik(arm, T, q_from)
+        q_grasp = self._ik(arm, T, q_from, free=False)
         if q_grasp is None:
             return self._no(f"{tool} grasp out of reach")
         q_pre = self._ik(arm, _translate(T, -cfg.pregrasp * T[:3, 2]), q_grasp)
@@ -252,10 +285,10 @@ class ManipulationPlanner:
         rim = self.cell.region.floor_z + self.cell.region.inner_size[2]
         bottom = est_at_pick.moved(pl.T_world_obj).world_shell()[:, 2].min()
         above = max(cfg.above, rim + 0.015 - bottom)
-        q_above = self._ik(arm, _translate(T, above * _Z), q_from)
-        if q_above is None:
-            return self._no(f"the pose above the placement out of the {arm} arm's reach")
         attached = self._attached(arm, est_at_pick.moved(pl.T_world_obj), T)
+        q_above = self._ik_close(arm, _translate(T, above * _Z), q_from, attached)
+        if q_above is None:
+            return self._no(f"the pose above the placement out of the {arm} arm's clear reach")
         # Inside the region the held object may come as close to the walls as the
         # placement's margin allows: the fine model's clearance.
         if self.fine.in_collision(arm, q_above, attached=attached):
@@ -266,9 +299,10 @@ class ManipulationPlanner:
         steps = max(2, int(np.ceil(above / 0.03)))
         descent, q = [], q_above
         for k in range(1, steps + 1):
-            q_next = self._ik(arm, _translate(T, above * (1 - k / steps) * _Z), q)
+            T_k = _translate(T, above * (1 - k / steps) * _Z)
+            q_next = self._ik_close(arm, T_k, q, attached, n_seeds=2)
             if q_next is None:
-                return self._no(f"placement out of the {arm} arm's reach")
+                return self._no(f"no clear straight descent into the region for the {arm} arm")
             if not self.fine.segment_free(arm, q, q_next, attached=attached):
                 why = self.fine.segment_why(arm, q, q_next, attached=attached)
                 return self._no(
@@ -476,7 +510,7 @@ class ManipulationPlanner:
             if not takes:
                 self._no("no gripper grasp of the object in the giver's hand")
             for T_obj_tool_r, T_take in takes:
-                q_take = self._ik(taker, T_take, None)
+                q_take = self._ik(taker, T_take, None, free=False)
                 if q_take is None:
                     self._no("taker's grasp out of reach")
                     continue
