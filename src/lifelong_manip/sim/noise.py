@@ -25,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import cv2
+import numba as nb
 import numpy as np
 
 from ..geometry.camera import CameraModel
@@ -47,25 +48,6 @@ def _interior_normals(x, y, z) -> tuple[np.ndarray, ...]:
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
-def _view_cosine(depth: np.ndarray, camera: CameraModel) -> np.ndarray:
-    """|cos| of the angle between each pixel's surface normal and its viewing ray, ``(H, W)``.
-
-    1 where the surface faces the camera, 0 at grazing incidence; 1 where the
-    normal is unknown (border or invalid neighbours), so no dropout is drawn there.
-    Vectorised float32 numpy.
-    """
-    x, y, z = _point_components(depth, camera)
-    nx, ny, nz = _interior_normals(x, y, z)
-    px, py, pz = x[1:-1, 1:-1], y[1:-1, 1:-1], z[1:-1, 1:-1]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos_inner = np.abs(nx * px + ny * py + nz * pz) / np.sqrt(
-            (nx * nx + ny * ny + nz * nz) * (px * px + py * py + pz * pz)
-        )
-    cos = np.ones(depth.shape, dtype=np.float32)
-    cos[1:-1, 1:-1] = np.where(np.isfinite(cos_inner), cos_inner, 1.0)
-    return cos
-
-
 def surface_normals_from_depth(depth: np.ndarray, camera: CameraModel) -> np.ndarray:
     """Per-pixel unit normals ``(H, W, 3) float32`` in the camera frame from a depth image.
 
@@ -84,6 +66,86 @@ def surface_normals_from_depth(depth: np.ndarray, camera: CameraModel) -> np.nda
         n[np.einsum("hwc,hwc->hw", n, p) > 0] *= -1
     out = np.full((*depth.shape, 3), np.nan, dtype=np.float32)
     out[1:-1, 1:-1] = n
+    return out
+
+
+@nb.njit(cache=True)
+def _depth_noise_kernel(
+    depth,
+    u4,
+    gauss,
+    fx,
+    fy,
+    cx,
+    cy,
+    sigma_0,
+    sigma_k,
+    z_0,
+    edge_jump,
+    edge_dropout,
+    edge_jitter,
+    cos_start,
+    cos_full,
+    dropout,
+    min_depth,
+    max_depth,
+    step,
+):  # pragma: no cover - compiled
+    """The steps of :meth:`DepthNoiseModel.apply_depth` in one pass over the image.
+
+    ``u4`` (4, H, W) holds the uniform draws (edge, jitter, grazing, dropout) and
+    ``gauss`` one standard normal draw per valid pixel in row-major order, as the
+    vectorised version consumes them.
+    """
+    h, w = depth.shape
+    out = np.zeros((h, w), np.float32)
+    k = 0
+    for v in range(h):
+        for u in range(w):
+            d = depth[v, u]
+            if not d > 0:
+                continue
+            big = d
+            far = -1.0
+            near = 1e30
+            for dv, du in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+                vv = min(max(v + dv, 0), h - 1)
+                uu = min(max(u + du, 0), w - 1)
+                n = depth[vv, uu]
+                n = n if n > 0 else np.float32(1e3)
+                far = max(far, n)
+                near = min(near, n)
+            edge = max(far - big, big - near) > edge_jump
+            z = d
+            if edge and u4[1, v, u] < edge_jitter:
+                z = np.float32(far)
+            sig = sigma_0 + sigma_k * (np.float64(d) - z_0) ** 2
+            z = np.float32(z + np.float32(gauss[k] * np.float32(sig)))
+            k += 1
+            drop = (edge and u4[0, v, u] < edge_dropout) or u4[3, v, u] < dropout
+            if not drop and 0 < v < h - 1 and 0 < u < w - 1:
+                # |cos| between the surface normal (central differences) and the ray.
+                zl, zr = depth[v, u - 1], depth[v, u + 1]
+                zu, zd = depth[v - 1, u], depth[v + 1, u]
+                if zl > 0 and zr > 0 and zu > 0 and zd > 0:
+                    xl, xr = (u - 1 - cx) / fx * zl, (u + 1 - cx) / fx * zr
+                    yl, yr = (v - cy) / fy * zl, (v - cy) / fy * zr
+                    xu, xd = (u - cx) / fx * zu, (u - cx) / fx * zd
+                    yu, yd = (v - 1 - cy) / fy * zu, (v + 1 - cy) / fy * zd
+                    ax, ay, az = xr - xl, yr - yl, zr - zl
+                    bx, by, bz = xd - xu, yd - yu, zd - zu
+                    nx = ay * bz - az * by
+                    ny = az * bx - ax * bz
+                    nz = ax * by - ay * bx
+                    px, py, pz = (u - cx) / fx * d, (v - cy) / fy * d, d
+                    den = np.sqrt((nx * nx + ny * ny + nz * nz) * (px * px + py * py + pz * pz))
+                    if den > 0:
+                        cos = abs(nx * px + ny * py + nz * pz) / den
+                        p = min(max((cos_start - cos) / (cos_start - cos_full), 0.0), 1.0)
+                        drop = u4[2, v, u] < p
+            if drop or z < min_depth or z > max_depth:
+                continue
+            out[v, u] = np.float32(np.round(z / step) * step)
     return out
 
 
@@ -143,33 +205,29 @@ class DepthNoiseModel:
         valid = depth > 0
         if not self.enabled:
             return self.quantize(np.where(valid, depth, 0.0))
-        u_edge, u_jitter, u_graze, u_drop = rng.random((4, *depth.shape), dtype=np.float32)
-
-        # Depth jumps to the 4-neighbours (an invalid neighbour counts as a jump).
-        big = np.where(valid, depth, np.float32(1e3))
-        pad = np.pad(big, 1, mode="edge")
-        neighbours = (pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:])
-        farthest = np.maximum.reduce(neighbours)
-        nearest = np.minimum.reduce(neighbours)
-        edge = valid & (np.maximum(farthest - big, big - nearest) > self.edge_jump)
-
-        out = depth.copy()
-        # Lateral jitter: an edge pixel takes the depth of its farthest neighbour.
-        jitter = edge & (u_jitter < self.edge_jitter)
-        out[jitter] = farthest[jitter]
-        z = depth[valid]
-        out[valid] += rng.standard_normal(z.size, dtype=np.float32) * self.sigma(z).astype(
-            np.float32
+        u4 = rng.random((4, *depth.shape), dtype=np.float32)
+        gauss = rng.standard_normal(int(np.count_nonzero(valid)), dtype=np.float32)
+        return _depth_noise_kernel(
+            np.ascontiguousarray(depth),
+            u4,
+            gauss,
+            float(camera.fx),
+            float(camera.fy),
+            float(camera.cx),
+            float(camera.cy),
+            self.sigma_0,
+            self.sigma_k,
+            self.z_0,
+            self.edge_jump,
+            self.edge_dropout,
+            self.edge_jitter,
+            float(np.cos(self.grazing_start)),
+            float(np.cos(self.grazing_full)),
+            self.dropout,
+            self.min_depth,
+            self.max_depth,
+            np.float32(self.depth_step),
         )
-
-        drop = (edge & (u_edge < self.edge_dropout)) | (u_drop < self.dropout)
-        cos = _view_cosine(depth, camera)
-        cos_start, cos_full = np.cos(self.grazing_start), np.cos(self.grazing_full)
-        p_graze = np.clip((cos_start - cos) / (cos_start - cos_full), 0.0, 1.0)
-        drop |= u_graze < p_graze
-        out[drop | ~valid] = 0.0
-        out[(out < self.min_depth) | (out > self.max_depth)] = 0.0
-        return self.quantize(out)
 
     def apply_rgb(self, rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Blur slightly and add Gaussian noise of ``rgb_sigma`` levels to ``(H, W, 3) uint8``."""
