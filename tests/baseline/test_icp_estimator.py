@@ -59,6 +59,8 @@ def test_icp_fails_cleanly():
     np.testing.assert_array_equal(far.T_world_obj, T)
     with pytest.raises(ValueError, match=r"target_normals must have shape"):
         icp_point_to_plane(target, target, normals[:-1], T)
+    with pytest.raises(ValueError, match=r"source_normals must have shape"):
+        icp_point_to_plane(target, target, normals, T, source_normals=normals[:-1])
     with pytest.raises(ValueError, match=r"source_world must have shape \(n, 3\)"):
         icp_point_to_plane(target[:, :2], target, normals, T)
 

@@ -134,3 +134,16 @@ def test_bad_input_raises_value_errors():
         OccupancyConfig(cell_size=0.0)
     with pytest.raises(ValueError, match="needs"):
         OccupancyGrid.from_bounds(-np.ones(3), np.ones(3), OccupancyConfig(cell_size=0.001))
+
+
+def test_the_footprint_minimum_table_is_exact():
+    from lifelong_manip.baseline.occupancy import _min_table
+
+    rng = np.random.default_rng(0)
+    depth = rng.random((37, 53)).astype(np.float32)
+    table = _min_table(depth, 5)
+    for k in range(5):
+        p = 1 << k
+        for v in range(0, 37 - p + 1, 3):
+            for u in range(0, 53 - p + 1, 4):
+                assert table[k, v, u] == depth[v : v + p, u : u + p].min()

@@ -5,19 +5,27 @@ the occupied cells of the object's grid (points and normals in the object
 frame), starting from the pose the end effector's motion predicts. Each
 iteration finds every source point's nearest target point (``cKDTree``), drops
 pairs farther apart than a correspondence distance that shrinks with the fit
-(from ``max_distance`` down to ``min_distance``, three times the last RMSE),
-weights the rest with Tukey's biweight of the point-to-plane residual, and
-solves the linearised 6 x 6 normal equations for the increment (Gauss-Newton on
-SE(3), applied on the object side). Only target points whose normal faces the
-camera take part, so that a point on the front of the object is never matched to
-the back of a thin one.
+(from ``max_distance`` down to ``min_distance``, three times the last RMSE) and,
+when the source has normals (from the depth image), pairs whose normals differ
+by more than ``max_normal_angle``; it weights the rest with Tukey's biweight of
+the point-to-plane residual times the cosine of the source point's incidence
+angle (squared), and solves the linearised 6 x 6 normal equations for the
+increment (Gauss-Newton on SE(3), applied on the object side), with the hand's
+prediction as a Gaussian prior on the correction. Only target points whose
+normal faces the camera take part, so that a point on the front of the object
+is never matched to the back of a thin one.
+
+The prior and the incidence weights are what keep the fit from sliding: a face
+seen edge-on is a thin band of pixels that the camera blurs with the background
+at its edges, and it is often the only thing that constrains one direction of
+the motion (e.g. along the long side of a box turning in front of the camera).
 
 Why this ICP: point-to-plane converges in a few iterations on the piecewise
-planar surfaces of household objects where point-to-point slides, and the
-robust weights and the visibility test make it as strong a scan matcher as a
-library's (Open3D's ``registration_icp`` with a ``TukeyLoss`` does the same
-thing). Open3D is not in the main install; numpy and scipy are, and the problem
-is small (a few thousand points per frame).
+planar surfaces of household objects where point-to-point slides. Open3D's
+``registration_icp`` (point-to-plane with a ``TukeyLoss``) does the core of it,
+but it is not in the main install, and it has no motion prior, no incidence
+weights and no visibility test of the target; numpy and scipy are installed,
+and the problem is small (at most ``max_source`` points per frame).
 """
 
 from __future__ import annotations

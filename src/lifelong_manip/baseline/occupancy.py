@@ -101,6 +101,11 @@ class OccupancyConfig:
         Neighbours farther than this many cells are left out of the PCA.
     memory_limit_bytes : int
         Largest grid allowed; a bigger request raises ``ValueError``.
+    mean_frames : int
+        A cell's surface point is the mean over its first this many hit frames
+        (later hits still count for its state). The default keeps every frame;
+        a small value anchors the model to its early frames (an experiment
+        against in-hand drift).
     """
 
     cell_size: float = 0.005
@@ -109,6 +114,7 @@ class OccupancyConfig:
     normal_neighbours: int = 10
     normal_radius_cells: float = 2.5
     memory_limit_bytes: int = 1 << 28
+    mean_frames: int = 60000
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.cell_size) and self.cell_size > 0):
@@ -117,13 +123,15 @@ class OccupancyConfig:
             raise ValueError(
                 f"margin and carve_margin must be >= 0, got {self.margin} and {self.carve_margin}"
             )
+        if self.mean_frames < 1:
+            raise ValueError(f"mean_frames must be >= 1, got {self.mean_frames}")
         if self.normal_neighbours < 3:
             raise ValueError(f"normal_neighbours must be >= 3, got {self.normal_neighbours}")
 
 
 # bytes per cell: hits, misses (uint16), state (int8), point sum (3 float32),
 # view-direction sum (3 float32)
-_BYTES_PER_CELL = 2 + 2 + 1 + 12 + 12
+_BYTES_PER_CELL = 2 + 2 + 1 + 12 + 12 + 2
 
 
 @nb.njit(parallel=True, cache=True, nogil=True)
@@ -274,6 +282,8 @@ class OccupancyGrid:
     ----------
     hits, misses : (nx, ny, nz) uint16
         Frames whose object points fell into a cell; frames that saw through it.
+    mean_count : (nx, ny, nz) uint16
+        Frames averaged into ``point_sum`` and ``view_sum`` (see ``mean_frames``).
     point_sum : (nx, ny, nz, 3) float32
         Sum of the object-frame points that fell into each cell.
     view_sum : (nx, ny, nz, 3) float32
@@ -312,6 +322,7 @@ class OccupancyGrid:
         self.point_sum = np.zeros((*shape, 3), dtype=np.float32)
         self.view_sum = np.zeros((*shape, 3), dtype=np.float32)
         self.state = np.zeros(shape, dtype=np.int8)
+        self.mean_count = np.zeros(shape, dtype=np.uint16)
         #: The plane the object rested on, object frame ``(n_x, n_y, n_z, d)``; zeros: none.
         self.support = np.zeros(4)
         self._surface_cache: tuple[np.ndarray, np.ndarray] | None = None
@@ -341,6 +352,7 @@ class OccupancyGrid:
             + self.state.nbytes
             + self.point_sum.nbytes
             + self.view_sum.nbytes
+            + self.mean_count.nbytes
         )
 
     @property
@@ -539,11 +551,17 @@ class OccupancyGrid:
                 psum = self.point_sum.reshape(-1, 3)
                 vsum = self.view_sum.reshape(-1, 3)
                 counts = np.bincount(inverse, minlength=n).astype(np.float64)
+                hits = self.hits.reshape(-1)
+                # A cell's point is the mean of its first ``mean_frames`` frames: later
+                # frames, fused at tracked poses, would drag it along with any drift.
+                fresh = hits[cells] < self.config.mean_frames
                 for a in range(3):
                     # Each frame adds the mean of its points in the cell (one vote per frame).
-                    psum[cells, a] += np.bincount(inverse, pts[:, a], n) / counts
-                    vsum[cells, a] += np.bincount(inverse, view[:, a], n) / counts
-                hits = self.hits.reshape(-1)
+                    add = np.bincount(inverse, pts[:, a], n) / counts
+                    psum[cells[fresh], a] += add[fresh]
+                    add = np.bincount(inverse, view[:, a], n) / counts
+                    vsum[cells[fresh], a] += add[fresh]
+                self.mean_count.reshape(-1)[cells[fresh]] += 1
                 hits[cells] = np.minimum(hits[cells].astype(np.int64) + 1, _CAP)
                 hit_now.reshape(-1)[cells] = 1
                 n_hit = n
@@ -650,8 +668,8 @@ class OccupancyGrid:
             empty = np.zeros((0, 3))
             self._surface_cache = (empty, empty.copy())
             return self._surface_cache
-        hits = self.hits[occ].astype(np.float64)[:, None]
-        points = self.point_sum[occ].astype(np.float64) / hits
+        count = np.maximum(self.mean_count[occ].astype(np.float64), 1.0)[:, None]
+        points = self.point_sum[occ].astype(np.float64) / count
         view = self.view_sum[occ].astype(np.float64)
         norm = np.linalg.norm(view, axis=1, keepdims=True)
         view = np.divide(view, norm, out=np.zeros_like(view), where=norm > 0)
