@@ -3,11 +3,13 @@
 As in the paper, a suction point is a point of S (never of U alone) whose unit
 normal is near the global z axis, ``|N_z| > 0.8``; as the cup comes from above
 (its tilt limit), only upward normals (``N_z > 0.8``) can be reached. A point
-is kept when the cup can seal there: every surface point within the cup's
-radius lies within ``flatness`` of the tangent plane, and the disc is covered
-out to its rim (a surface point within ``rim_gap`` of each of eight rim points).
+is kept when the cup can seal there: the surface points within the cup's radius
+lie within ``flatness`` of their least-squares plane, whose normal is the
+suction normal, and the disc is covered out to its rim (a surface point on
+that plane within ``rim_gap`` of each of eight rim points).
 Points are ranked by their distance from the centre of their surface patch
-(the candidates at the same height and facing, grouped), nearest first.
+(the candidates at the same height, grouped), nearest first, the largest
+patch first; patches of fewer than ``min_patch`` candidates are dropped.
 """
 
 from __future__ import annotations
@@ -37,12 +39,15 @@ class SuctionConfig:
         Largest distance from a rim point of the disc to the nearest surface point.
     max_candidates : int
         At most this many candidates are tested (evenly spread).
+    min_patch : int
+        Patches with fewer sealable candidates are noise and dropped.
     """
 
     min_nz: float = 0.8
-    flatness: float = 0.003
+    flatness: float = 0.004
     rim_gap: float = 0.004
     max_candidates: int = 600
+    min_patch: int = 5
 
 
 @dataclass(frozen=True)
@@ -106,30 +111,47 @@ def suction_points(
     tree = cKDTree(S)
     r = tool.radius
     angles = np.linspace(0, 2 * np.pi, 8, endpoint=False)
-    kept = []
+    kept, fitted = [], {}
     for i in cand:
-        p, n = S[i], N[i]
+        p = S[i]
         near = np.asarray(tree.query_ball_point(p, r))
-        if np.any(np.abs((S[near] - p) @ n) > cfg.flatness):
+        if len(near) < 8:
+            continue
+        # The disc's own plane (least squares), robust to the surface's noise.
+        Q = S[near]
+        c = Q.mean(axis=0)
+        n = np.linalg.svd(Q - c, full_matrices=False)[2][2]
+        n = n if n @ N[i] >= 0 else -n
+        if (n @ R.T)[2] <= cfg.min_nz:
+            continue
+        if np.max(np.abs((Q - c) @ n)) > cfg.flatness:
             continue
         a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
         a /= np.linalg.norm(a)
         b = np.cross(n, a)
         rim = p + r * (np.cos(angles)[:, None] * a + np.sin(angles)[:, None] * b)
-        gap, _ = tree.query(rim)
-        if np.all(gap <= cfg.rim_gap):
+        gap, nearest = tree.query(rim)
+        on_plane = np.abs((S[nearest] - c) @ n) <= cfg.flatness
+        if np.all(gap <= cfg.rim_gap) and np.all(on_plane):
             kept.append(i)
+            fitted[i] = n
     if not kept:
         return []
     kept = np.asarray(kept)
     # Patches: candidates at the same height (world z, 5 mm) with the same facing.
     world = S[kept] @ R.T
     keys = np.round(world[:, 2] / 0.005).astype(int)
-    out = []
+    patches = []
     for key in np.unique(keys):
         members = kept[keys == key]
+        if len(members) < cfg.min_patch:
+            continue  # a speck of noise, not a face
         centre = S[members].mean(axis=0)
-        for i in members:
-            out.append(SuctionPoint(S[i].copy(), N[i].copy(), float(np.linalg.norm(S[i] - centre))))
-    out.sort(key=lambda s: s.distance)
-    return out
+        pts = [
+            SuctionPoint(S[i].copy(), N[i].copy(), float(np.linalg.norm(S[i] - centre)))
+            for i in members
+        ]
+        pts.sort(key=lambda s: s.distance)
+        patches.append(pts)
+    patches.sort(key=len, reverse=True)  # the largest face first
+    return [p for patch in patches for p in patch]

@@ -94,8 +94,7 @@ def _depth_noise_kernel(
     """The steps of :meth:`DepthNoiseModel.apply_depth` in one pass over the image.
 
     ``u4`` (4, H, W) holds the uniform draws (edge, jitter, grazing, dropout) and
-    ``gauss`` one standard normal draw per valid pixel in row-major order, as the
-    vectorised version consumes them.
+    ``gauss`` one standard normal draw per valid pixel, in row-major order.
     """
     h, w = depth.shape
     out = np.zeros((h, w), np.float32)
