@@ -43,13 +43,12 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
-import subprocess
 import time
 
 import numpy as np
 import trimesh
 
+from _common import machine  # benchmarks/ is on sys.path when run as a script
 from lifelong_manip.baseline import (
     OccupancyConfig,
     OccupancyEstimator,
@@ -71,17 +70,6 @@ from lifelong_manip.sim.world import SimWorld
 from lifelong_manip.tsdf import TSDFConfig, TSDFVolume
 
 logger = logging.getLogger("bench_baseline")
-
-
-def _cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    for line in out.splitlines():
-        if line.startswith("Model name:"):
-            return line.split(":", 1)[1].strip()
-    return "unknown"
 
 
 def _turn_poses(T0: np.ndarray, n_frames: int) -> list[np.ndarray]:
@@ -255,7 +243,7 @@ def main() -> None:
         for name in names:
             rows.append(representation(world, name, args.seed, args.ap_frames))
         track = {} if args.skip_track else tracking(world, args.track_frames, args.seed)
-    print(f"CPU: {_cpu_model()}, {os.cpu_count()} logical cores")
+    print(f"CPU: {machine()}")
     print(
         f"representation, seed {args.seed}, first view + {args.ap_frames}-frame turn at the true "
         "poses (U in cm^3, Chamfer S->mesh / mesh->S in mm, times in ms, memory in MiB)"

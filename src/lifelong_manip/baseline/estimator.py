@@ -36,13 +36,13 @@ import time
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-import numba as nb
 import numpy as np
 
 from ..geometry.frame import RGBDFrame
 from ..geometry.plane import Plane
 from ..geometry.se3 import invert_transform
 from ..planning.estimate import ObjectEstimate
+from ..pose.tracker import pixels_in_box
 from .icp import ICPConfig, icp_point_to_plane
 from .occupancy import OccupancyConfig, OccupancyGrid
 
@@ -307,44 +307,7 @@ class OccupancyEstimator:
         lo, hi = self.grid.bounds
         lo = lo - self.config.box_margin
         hi = hi + self.config.box_margin
-        T_cam_obj = camera.T_cam_world @ T_world_obj
-        window = np.asarray(_box_window(camera, T_cam_obj, lo, hi), np.int64)
-        return _pixels_in_box(
-            np.ascontiguousarray(depth, dtype=np.float32),
-            camera.fx,
-            camera.fy,
-            camera.cx,
-            camera.cy,
-            invert_transform(T_cam_obj),
-            lo,
-            hi,
-            window,
-        )
-
-
-@nb.njit(parallel=True, cache=True)
-def _pixels_in_box(depth, fx, fy, cx, cy, T_obj_cam, lo, hi, window):
-    """Pixels of ``window = (u0, u1, v0, v1)`` whose points lie in the box ``[lo, hi]``.
-
-    Numba, parallel over rows. ``depth (H, W) float32`` (0 = invalid, never inside),
-    ``T_obj_cam (4, 4)``; returns ``(H, W) bool``.
-    """
-    height, width = depth.shape
-    mask = np.zeros((height, width), dtype=np.bool_)
-    R, t = T_obj_cam[:3, :3], T_obj_cam[:3, 3]
-    for v in nb.prange(window[2], window[3]):
-        for u in range(window[0], window[1]):
-            z = depth[v, u]
-            if not z > 0:
-                continue
-            x = (u - cx) / fx * z
-            y = (v - cy) / fy * z
-            inside = True
-            for a in range(3):
-                p = R[a, 0] * x + R[a, 1] * y + R[a, 2] * z + t[a]
-                inside = inside and lo[a] <= p <= hi[a]
-            mask[v, u] = inside
-    return mask
+        return pixels_in_box(depth, camera, camera.T_cam_world @ T_world_obj, lo, hi)
 
 
 def _points_and_normals(
@@ -388,23 +351,6 @@ def _points_and_normals(
     if drop_edges:
         return pts[good], n[good]
     return pts, n
-
-
-def _box_window(camera, T_cam_obj, lo, hi) -> tuple[int, int, int, int]:
-    """Pixel window ``(u0, u1, v0, v1)`` (half-open) holding the image of the box ``[lo, hi]``."""
-    corners = np.array(
-        [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
-    )
-    pts = corners @ T_cam_obj[:3, :3].T + T_cam_obj[:3, 3]
-    if np.any(pts[:, 2] <= 1e-6):
-        return 0, camera.width, 0, camera.height
-    u = camera.fx * pts[:, 0] / pts[:, 2] + camera.cx
-    v = camera.fy * pts[:, 1] / pts[:, 2] + camera.cy
-    u0 = int(np.clip(np.floor(u.min()), 0, camera.width))
-    u1 = int(np.clip(np.ceil(u.max()) + 1, 0, camera.width))
-    v0 = int(np.clip(np.floor(v.min()), 0, camera.height))
-    v1 = int(np.clip(np.ceil(v.max()) + 1, 0, camera.height))
-    return u0, u1, v0, v1
 
 
 class TSDFEstimator:

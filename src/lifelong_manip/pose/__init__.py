@@ -17,7 +17,7 @@ from .particle_filter import (
     rendered_points,
 )
 from .scoring import count_inliers, roi_of_mask, roi_of_pixels, systematic_resample
-from .tracker import Tracker, TrackerConfig, TrackResult
+from .tracker import Tracker, TrackerConfig, TrackResult, pixels_in_box
 
 __all__ = [
     "HypothesisCheck",
@@ -35,6 +35,7 @@ __all__ = [
     "TrackerConfig",
     "as_splat_model",
     "count_inliers",
+    "pixels_in_box",
     "rendered_points",
     "roi_of_mask",
     "roi_of_pixels",

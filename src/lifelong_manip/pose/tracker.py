@@ -41,7 +41,7 @@ from ..tsdf.volume import TSDFVolume
 from .config import ParticleFilterConfig
 from .scoring import roi_of_pixels, systematic_resample
 
-__all__ = ["TrackResult", "Tracker", "TrackerConfig"]
+__all__ = ["TrackResult", "Tracker", "TrackerConfig", "pixels_in_box"]
 
 logger = logging.getLogger(__name__)
 
@@ -315,19 +315,9 @@ class Tracker:
         """Fuse the frame at the tracked pose; object pixels are those inside the volume."""
         camera = frame.camera
         T_cam_obj = camera.T_cam_world @ self.T_world_obj
-        lo, hi = (np.asarray(b, np.float64) for b in self.volume.bounds)
+        lo, hi = self.volume.bounds
         depth = np.ascontiguousarray(frame.depth, dtype=np.float32)
-        mask = _pixels_in_box(
-            depth,
-            camera.fx,
-            camera.fy,
-            camera.cx,
-            camera.cy,
-            invert_transform(T_cam_obj),
-            lo,
-            hi,
-            np.asarray(_box_window(camera, T_cam_obj, lo, hi), np.int64),
-        )
+        mask = pixels_in_box(depth, camera, T_cam_obj, lo, hi)
         if exclude is not None:
             depth = np.where(exclude, 0.0, depth).astype(np.float32)
             mask &= ~exclude
@@ -345,6 +335,41 @@ def _support(model, T_cam_obj, camera, roi, observed, threshold) -> float:
     if n == 0:
         return 0.0
     return float(np.count_nonzero(both & (np.abs(rendered - observed) < threshold))) / n
+
+
+def pixels_in_box(
+    depth: np.ndarray, camera, T_cam_obj: np.ndarray, lo: np.ndarray, hi: np.ndarray
+) -> np.ndarray:
+    """Valid pixels whose back-projected points lie in a box of an object frame.
+
+    Parameters
+    ----------
+    depth : (H, W) float32
+        Metres, 0 = invalid (never inside).
+    camera : CameraModel
+    T_cam_obj : (4, 4) float64
+        The object frame in the camera frame.
+    lo, hi : (3,) float
+        The box's corners in the object frame (m).
+
+    Returns
+    -------
+    (H, W) bool
+        Only the window of the box's image is tested (numba, parallel over rows).
+    """
+    lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    T_cam_obj = np.asarray(T_cam_obj, np.float64)
+    return _pixels_in_box(
+        np.ascontiguousarray(depth, dtype=np.float32),
+        camera.fx,
+        camera.fy,
+        camera.cx,
+        camera.cy,
+        invert_transform(T_cam_obj),
+        lo,
+        hi,
+        np.asarray(_box_window(camera, T_cam_obj, lo, hi), np.int64),
+    )
 
 
 def _box_window(camera, T_cam_obj, lo, hi) -> tuple[int, int, int, int]:
