@@ -8,8 +8,9 @@ lie within ``flatness`` of their least-squares plane, whose normal is the
 suction normal, and the disc is covered out to its rim (a surface point on
 that plane within ``rim_gap`` of each of eight rim points).
 Points are ranked by their distance from the centre of their surface patch
-(the candidates at the same height, grouped), nearest first, the largest
-patch first; patches of fewer than ``min_patch`` candidates are dropped.
+(the candidates at the same height, grouped), nearest first, so that the
+first points are the centres of the patches; patches of fewer than
+``min_patch`` candidates are dropped.
 """
 
 from __future__ import annotations
@@ -151,7 +152,6 @@ def suction_points(
             SuctionPoint(S[i].copy(), N[i].copy(), float(np.linalg.norm(S[i] - centre)))
             for i in members
         ]
-        pts.sort(key=lambda s: s.distance)
-        patches.append(pts)
-    patches.sort(key=len, reverse=True)  # the largest face first
-    return [p for patch in patches for p in patch]
+        patches.extend(pts)
+    patches.sort(key=lambda s: s.distance)  # each patch's centre first
+    return patches
