@@ -4,9 +4,10 @@ As in the paper, a suction point is a point of S (never of U alone) whose unit
 normal is near the global z axis, ``|N_z| > 0.8``; as the cup comes from above
 (its tilt limit), only upward normals (``N_z > 0.8``) can be reached. A point
 is kept when the cup can seal there: the surface points within the cup's radius
-lie within ``flatness`` of their least-squares plane, whose normal is the
-suction normal, and the disc is covered out to its rim (a surface point on
-that plane within ``rim_gap`` of each of eight rim points).
+lie within ``flatness`` of the plane through the point whose normal is their
+least-squares normal (the suction normal), and the disc is covered out to its
+rim (a surface point on that plane within ``rim_gap`` of each of eight rim
+points).
 Points are ranked by their distance from the centre of their surface patch
 (the candidates at the same height, grouped), nearest first, so that the
 first points are the centres of the patches; patches of fewer than
@@ -35,7 +36,7 @@ class SuctionConfig:
     min_nz : float
         Smallest world-z component of the normal (the paper's 0.8).
     flatness : float
-        Largest distance of a disc point from the tangent plane.
+        Largest distance of a disc point from the disc's plane through the point.
     rim_gap : float
         Largest distance from a rim point of the disc to the nearest surface point.
     max_candidates : int
@@ -45,7 +46,7 @@ class SuctionConfig:
     """
 
     min_nz: float = 0.8
-    flatness: float = 0.004
+    flatness: float = 0.0035
     rim_gap: float = 0.004
     max_candidates: int = 600
     min_patch: int = 5
@@ -125,14 +126,15 @@ def suction_points(
         n = n if n @ N[i] >= 0 else -n
         if (n @ R.T)[2] <= cfg.min_nz:
             continue
-        if np.max(np.abs((Q - c) @ n)) > cfg.flatness:
+        # The lip must lie on the surface around p itself, as the cup meets it.
+        if np.max(np.abs((Q - p) @ n)) > cfg.flatness:
             continue
         a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
         a /= np.linalg.norm(a)
         b = np.cross(n, a)
         rim = p + r * (np.cos(angles)[:, None] * a + np.sin(angles)[:, None] * b)
         gap, nearest = tree.query(rim)
-        on_plane = np.abs((S[nearest] - c) @ n) <= cfg.flatness
+        on_plane = np.abs((S[nearest] - p) @ n) <= cfg.flatness
         if np.all(gap <= cfg.rim_gap) and np.all(on_plane):
             kept.append(i)
             fitted[i] = n
