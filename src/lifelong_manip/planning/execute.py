@@ -62,14 +62,21 @@ class _Runner:
         self.robot, self.on_frame, self.fps = robot, on_frame, fps
         self.frames = 0
 
-    def move(self, arm: str, path: np.ndarray, what: str) -> None:
+    def move(self, arm: str, path: np.ndarray, what: str, contact_ok: bool = False) -> str:
+        """Follow a path; a failure ends the execution unless ``contact_ok``.
+
+        ``contact_ok`` is for the last approach to a grasp, which ends against the
+        object: stopping short there is what a guarded move does, and the tool
+        itself then says whether it holds. Returns the motion's failure reason.
+        """
         path = np.asarray(path, dtype=np.float64)
         if path.size == 0:
-            return
+            return ""
         result: MotionResult = self.robot.follow_path(arm, path, self.on_frame, self.fps)
         self.frames += result.frames
-        if not result.success:
+        if not result.success and not contact_ok:
             raise _Failed(f"{what}: {result.reason}")
+        return result.reason
 
     def tool(self, result: ActionResult, what: str) -> None:
         if not result.success:
@@ -120,8 +127,11 @@ def execute_plan(
         for action in plan.actions:
             if isinstance(action, Pick):
                 run.move(action.arm, action.approach, "approach")
-                run.move(action.arm, action.descend, "descent to the grasp")
-                run.grab(action.tool)
+                stopped = run.move(action.arm, action.descend, "descent", contact_ok=True)
+                try:
+                    run.grab(action.tool)
+                except _Failed as failure:
+                    raise _Failed(f"{failure} (descent: {stopped or 'reached'})") from None
                 run.move(action.arm, action.lift, "lift")
             elif isinstance(action, ActivePerception):
                 run.move(action.arm, action.to_view, "to the camera")

@@ -78,6 +78,8 @@ class PlannerConfig:
         Waypoints of the 180-degree turn.
     max_edges : int
         A motion query gives up after checking this many roadmap edges.
+    suction_press : float
+        How far the cup's lip is driven past the surface at a suction grasp (m).
     """
 
     pregrasp: float = 0.10
@@ -90,6 +92,7 @@ class PlannerConfig:
     view_height: float = 0.05
     turn_steps: int = 8
     max_edges: int = 400
+    suction_press: float = 0.0
 
 
 @dataclass
@@ -240,6 +243,8 @@ class ManipulationPlanner:
             for s in suction_points(est, tool_spec)[: cfg.max_suction * (1 if keep is None else 4)]:
                 for k in range(cfg.suction_yaws):
                     T_obj_tool = s.T_obj_tool(2 * np.pi * k / cfg.suction_yaws)
+                    # The cup presses into the surface a little, as a bellows cup does.
+                    T_obj_tool[:3, 3] += cfg.suction_press * T_obj_tool[:3, 2]
                     T = est.T_world_obj @ T_obj_tool
                     if tool_spec.orientation_feasible(T) and (keep is None or keep(T_obj_tool)):
                         out.append((T_obj_tool, T))
