@@ -10,9 +10,10 @@ from lifelong_manip.planning.collision import (
     CollisionModel,
     fit_spheres,
 )
+from lifelong_manip.planning.exact import ExactCollisionPeer
 from lifelong_manip.robot import RobotModel, StaticCell
 
-coal = pytest.importorskip("coal")
+pytest.importorskip("coal")
 
 
 @pytest.fixture(scope="module")
@@ -28,77 +29,6 @@ def cell():
 @pytest.fixture(scope="module")
 def cm(model, cell):
     return CollisionModel(model, cell)
-
-
-def _tf(T):
-    return coal.Transform3s(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
-
-
-class ExactPeer:
-    """Exact distances (coal, triangle meshes) over the pairs the sphere check covers."""
-
-    def __init__(self, model, cm):
-        self.model, self.cm = model, cm
-        self.meshes = {}
-        for arm, chain in model.chains.items():
-            self.meshes[arm] = {}
-            for i, g in enumerate(chain.geometry):
-                if len(g.faces):
-                    bvh = coal.BVHModelOBBRSS()
-                    bvh.beginModel(len(g.faces), len(g.vertices))
-                    bvh.addVertices(np.ascontiguousarray(g.vertices, dtype=np.float64))
-                    bvh.addTriangles(np.ascontiguousarray(g.faces, dtype=np.int64))
-                    bvh.endModel()
-                    centre = (g.vertices.min(axis=0) + g.vertices.max(axis=0)) / 2
-                    radius = np.linalg.norm(g.vertices - centre, axis=1).max()
-                    self.meshes[arm][i] = (bvh, centre, radius)
-        self.boxes = []
-        for R, t, h in zip(cm.box_R, cm.box_t, cm.box_h, strict=True):
-            T = np.eye(4)
-            T[:3, :3], T[:3, 3] = R, t
-            self.boxes.append((coal.Box(*(2 * h)), _tf(T)))
-        self.req = coal.DistanceRequest()
-
-    def distance(self, arm, q, opening):
-        """Smallest exact distance (m) of the moving links to the cell, other arm, own links."""
-        chain = self.model.chains[arm]
-        s = self.cm.spheres[arm]
-        group = dict(zip(s.owner.tolist(), s.group.tolist(), strict=True))
-        moving = dict(zip(s.owner.tolist(), s.moving.tolist(), strict=True))
-        P = chain.fk(q, np.full(chain.n_movable - chain.n_arm, opening / 2))
-        other = self.cm.other_arm(arm)
-        Po = self.model.chains[other].fk(
-            np.asarray(self.model.specs[other].home),
-            np.full(2, 0.04)[: self.model.chains[other].n_movable - 7],
-        )
-        best = np.inf
-        res = coal.DistanceResult()
-        # Bounding spheres of the meshes skip pairs that are surely farther than the margin.
-        for i, (mesh, ci, ri) in self.meshes[arm].items():
-            if not moving[i]:
-                continue
-            Ti, wi = _tf(P[i]), P[i, :3, :3] @ ci + P[i, :3, 3]
-            targets = []
-            for (shape, Tb), R, t, h in zip(
-                self.boxes, self.cm.box_R, self.cm.box_t, self.cm.box_h, strict=True
-            ):
-                gap = np.linalg.norm(np.maximum(np.abs(R.T @ (wi - t)) - h, 0.0)) - ri
-                if gap < self.cm.margin:
-                    targets.append((shape, Tb))
-            others = [(Po[j], m) for j, m in self.meshes[other].items()]
-            others += [
-                (P[j], m)
-                for j, m in self.meshes[arm].items()
-                if j > i and s.self_pairs[group[i], group[j]]
-            ]
-            for Pj, (mj, cj, rj) in others:
-                wj = Pj[:3, :3] @ cj + Pj[:3, 3]
-                if np.linalg.norm(wi - wj) - ri - rj < self.cm.margin:
-                    targets.append((mj, _tf(Pj)))
-            for shape, T in targets:
-                res.clear()
-                best = min(best, coal.distance(mesh, Ti, shape, T, self.req, res))
-        return best
 
 
 def test_spheres_contain_every_link_mesh(model, cm):
@@ -250,7 +180,7 @@ def test_the_spheres_never_miss_what_the_exact_meshes_find(model, cm):
     random opening) and the cell's boxes, the other arm's meshes at home and
     the arm's own link pairs that the checker covers.
     """
-    peer = ExactPeer(model, cm)
+    peer = ExactCollisionPeer(model, cm)
     rng = np.random.default_rng(7)
     n, missed, exact_free = 0, 0, 0
     for arm in model.arm_names:
@@ -260,7 +190,7 @@ def test_the_spheres_never_miss_what_the_exact_meshes_find(model, cm):
             n += 1
             if cm.in_collision(arm, q):
                 continue  # flagged: cannot be a miss
-            d = peer.distance(arm, q, rng.uniform(0.0, 0.08))
+            d = peer.distance(arm, q, rng.uniform(0.0, 0.08), cm.margin)
             exact_free += 1
             missed += d < cm.margin
     assert n == 2000 and exact_free > 200

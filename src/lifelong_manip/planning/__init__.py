@@ -11,6 +11,7 @@ through :mod:`lifelong_manip.robot`.
 from .actions import ActivePerception, Handoff, Pick, Place, TaskPlan
 from .collision import AttachedObject, CollisionModel
 from .estimate import ObjectEstimate, grid_subsample
+from .exact import ExactCollisionPeer
 from .execute import ExecutionResult, execute_plan
 from .grasps import GraspConfig, ParallelGrasp, antipodal_grasps, gripper_boxes
 from .lazy_astar import lazy_astar
@@ -24,6 +25,7 @@ __all__ = [
     "ActivePerception",
     "AttachedObject",
     "CollisionModel",
+    "ExactCollisionPeer",
     "ExecutionResult",
     "GraspConfig",
     "Handoff",
