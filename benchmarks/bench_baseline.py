@@ -48,7 +48,7 @@ import time
 import numpy as np
 import trimesh
 
-from _common import machine  # benchmarks/ is on sys.path when run as a script
+from _common import machine, turn_poses  # benchmarks/ is on sys.path when run as a script
 from lifelong_manip.baseline import (
     OccupancyConfig,
     OccupancyEstimator,
@@ -58,8 +58,6 @@ from lifelong_manip.baseline import (
 from lifelong_manip.geometry.chamfer import nearest_distances
 from lifelong_manip.geometry.se3 import (
     invert_transform,
-    make_transform,
-    rotation_about_axis,
     se3_exp,
 )
 from lifelong_manip.perception import find_table, segment_object
@@ -70,22 +68,6 @@ from lifelong_manip.sim.world import SimWorld
 from lifelong_manip.tsdf import TSDFConfig, TSDFVolume
 
 logger = logging.getLogger("bench_baseline")
-
-
-def _turn_poses(T0: np.ndarray, n_frames: int) -> list[np.ndarray]:
-    """Lift to 0.3 m in front of the camera in the first fifth, then turn 180 deg about z.
-
-    The construction of ``bench_pose.py``'s ``tracking()``.
-    """
-    lift = np.array([0.40, 0.0, 0.30]) - T0[:3, 3]
-    n_lift = max(n_frames // 5, 1)
-    poses = []
-    for k in range(1, n_frames + 1):
-        a = min(k / n_lift, 1.0)
-        turn = max(k - n_lift, 0) / max(n_frames - n_lift, 1) * np.pi
-        R = rotation_about_axis(np.array([0.0, 0.0, 1.0]), turn) @ T0[:3, :3]
-        poses.append(make_transform(R, T0[:3, 3] + a * lift))
-    return poses
 
 
 def _mesh_samples(mesh: trimesh.Trimesh, n: int = 40000) -> np.ndarray:
@@ -143,7 +125,7 @@ def representation(world, name: str, seed: int, n_frames: int) -> dict:
     Tv = invert_transform(T0) @ volume.T_world_obj
     Tg = invert_transform(T0) @ grid.T_world_obj
     tv, tg = [], []
-    for T in _turn_poses(T0, n_frames):
+    for T in turn_poses(T0, n_frames):
         set_object_pose(body, T, world.client.id)
         f = world.capture(rng)
         cam = f.camera
@@ -184,7 +166,7 @@ def tracking(world, n_frames: int, seed: int) -> dict:
     table = find_table(first, rng)
     mask = segment_object(first, table, workspace=world.layout.workspace())
     T0 = world.judge.object_pose(body)
-    poses = _turn_poses(T0, n_frames)
+    poses = turn_poses(T0, n_frames)
     noise_rng = np.random.default_rng(7)
     frames, ees = [], []
     for T in poses:

@@ -63,11 +63,11 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import cpu_model  # benchmarks/ is on sys.path when run as a script
+from _common import cpu_model, turn_poses  # benchmarks/ is on sys.path when run as a script
 from lifelong_manip.geometry.camera import CameraModel
 from lifelong_manip.geometry.frame import RGBDFrame
 from lifelong_manip.geometry.plane import Plane
-from lifelong_manip.geometry.se3 import make_transform, rotation_about_axis, se3_exp
+from lifelong_manip.geometry.se3 import make_transform, se3_exp
 from lifelong_manip.geometry.so3 import random_rotations
 from lifelong_manip.perception import find_table, segment_object
 from lifelong_manip.pose import (
@@ -421,15 +421,7 @@ def tracking(world, n_frames, rng):
     mask = segment_object(frame, table, workspace=world.layout.workspace())
     volume = TSDFVolume.from_first_view(frame, mask, table)
     T0 = world.judge.object_pose(body)
-    # Lift to 0.3 m in front of the camera in the first fifth, then turn 180 degrees.
-    lift = np.array([0.40, 0.0, 0.30]) - T0[:3, 3]
-    n_lift = max(n_frames // 5, 1)
-    poses = []
-    for k in range(1, n_frames + 1):
-        a = min(k / n_lift, 1.0)
-        turn = max(k - n_lift, 0) / max(n_frames - n_lift, 1) * np.pi
-        R = rotation_about_axis(np.array([0.0, 0.0, 1.0]), turn) @ T0[:3, :3]
-        poses.append(make_transform(R, T0[:3, 3] + a * lift))
+    poses = turn_poses(T0, n_frames)  # lift in front of the camera, turn 180 degrees
     # The object frame of the model is not the asset's: carry it along.
     T_asset_model = np.linalg.inv(T0) @ volume.T_world_obj
     tracker = Tracker(volume, volume.T_world_obj, rng, TrackerConfig())
