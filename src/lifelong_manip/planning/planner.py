@@ -454,6 +454,73 @@ class ManipulationPlanner:
             return TaskPlan(False, reason="no grasp or suction point can be reached")
         return TaskPlan(False, reason="no placement can be reached with any pick, nor by a handoff")
 
+    def plan_held(
+        self,
+        estimate: ObjectEstimate,
+        arm: str,
+        T_obj_tool: np.ndarray,
+        state: RobotState,
+    ) -> TaskPlan:
+        """Plan the rest of a task for an object already held (after active perception).
+
+        Parameters
+        ----------
+        estimate : ObjectEstimate
+            Ô at its tracked pose in the hand.
+        arm : str
+            The arm that holds it.
+        T_obj_tool : (4, 4) float
+            The holding tool's pose in the object frame (from the tracked pose).
+        state : RobotState
+            Where the arms are now.
+
+        Returns
+        -------
+        TaskPlan
+            A place with the holding arm, else (from the suction arm) a handoff
+            and a gripper place; ``success`` False with the reason when no
+            orientation of Ô fits the region or none can be reached.
+        """
+        t0 = time.perf_counter()
+        self._fails = Counter()
+        if arm not in self.home:
+            raise ValueError(f"unknown arm {arm!r}: expected one of {sorted(self.home)}")
+        T_obj_tool = np.asarray(T_obj_tool, dtype=np.float64)
+        if T_obj_tool.shape != (4, 4):
+            raise ValueError(f"T_obj_tool must have shape (4, 4), got {T_obj_tool.shape}")
+        plan = self._plan_held(estimate, arm, T_obj_tool, state)
+        if not plan.success and self._fails:
+            top = "; ".join(f"{n} x {why}" for why, n in self._fails.most_common(4))
+            plan.reason = f"{plan.reason} ({top})"
+        plan.time_s = time.perf_counter() - t0
+        logger.info("in hand: %s (%.2f s)", plan, plan.time_s)
+        return plan
+
+    def _plan_held(self, est: ObjectEstimate, arm: str, T_obj_tool, state) -> TaskPlan:
+        if est.empty:
+            return TaskPlan(False, reason="the object estimate is empty or degenerate")
+        fits = placements(est, self.cell.region)
+        if not fits:
+            return TaskPlan(
+                False, reason="no placement fits the object's estimate after active perception"
+            )
+        q_now = np.asarray(state.joints[arm], dtype=np.float64)
+        T_world_tool = est.T_world_obj @ T_obj_tool
+        for pl in fits:
+            place = self._place(est, arm, T_obj_tool, q_now, pl)
+            if place is None:
+                continue
+            fin = self._finish_place(est, arm, T_obj_tool, q_now, pl, *place)
+            if fin is not None:
+                return TaskPlan(True, [fin])
+        if arm == self.suction_arm:
+            tool = "suction"
+            held = _Pick(arm, tool, T_obj_tool, T_world_tool, q_now, q_now, q_now)
+            steps = self._handoff(est, held, fits)
+            if steps is not None:
+                return TaskPlan(True, steps)
+        return TaskPlan(False, reason="no placement can be reached from the hand, nor by a handoff")
+
     # -------------------------------------------------- active perception
     def _active_perception(self, est: ObjectEstimate, p: _Pick) -> ActivePerception | None:
         cfg = self.config
