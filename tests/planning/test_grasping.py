@@ -25,15 +25,31 @@ def test_suction_points_lie_on_the_top_face_only():
     np.testing.assert_allclose(tops[:, 2], 0.02, atol=1e-6)
     # The cup's disc (radius 18 mm) stays on the face, to the surface's sample spacing (2 mm).
     assert np.all(np.abs(tops[:, 0]) <= 0.05 - 0.016) and np.all(np.abs(tops[:, 1]) <= 0.03 - 0.016)
-    # Ranked by distance from the face's centre.
-    d = [s.distance for s in pts]
-    assert d == sorted(d) and np.linalg.norm(tops[0, :2]) < 0.01
+    # Ranked by unflatness under the cup plus distance from the face's centre: the
+    # centre first.
+    key = [s.unflatness + 0.03 * s.distance for s in pts]
+    assert key == sorted(key) and np.linalg.norm(tops[0, :2]) < 0.01
     # Turned on its side, the former top is a side: the points move to the new top face.
     T = np.eye(4)
     T[:3, :3] = rotation_about_axis(np.array([1.0, 0.0, 0.0]), np.pi / 2)
     side = suction_points(_box((0.10, 0.06, 0.04), T))
     normals_world = np.array([T[:3, :3] @ s.normal for s in side])
     assert len(side) > 0 and np.all(normals_world[:, 2] > 0.99)
+
+
+def test_suction_points_prefer_a_flat_face_to_a_curved_one():
+    # A cylinder lying along x beside a box of the same height: the box's flat top
+    # comes first, the cylinder's crown (its lip stands off by millimetres) after.
+    box = trimesh.creation.box((0.10, 0.10, 0.06))
+    box.apply_translation([0.0, 0.0, 0.03])
+    cyl = trimesh.creation.cylinder(radius=0.06, height=0.12, sections=128)
+    cyl.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
+    cyl.apply_translation([0.0, 0.14, 0.0])
+    est = ObjectEstimate.from_mesh(trimesh.util.concatenate([box, cyl]), np.eye(4))
+    pts = suction_points(est)
+    assert pts and abs(pts[0].point[1]) < 0.05 and pts[0].unflatness < 5e-4
+    on_cyl = [s for s in pts if s.point[1] > 0.09]
+    assert all(s.unflatness > pts[0].unflatness for s in on_cyl)
 
 
 def test_no_suction_point_on_a_surface_too_small_for_the_cup():

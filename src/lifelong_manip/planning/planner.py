@@ -80,6 +80,10 @@ class PlannerConfig:
         A motion query gives up after checking this many roadmap edges.
     suction_press : float
         How far the cup's lip is driven past the surface at a suction grasp (m).
+    shift_keep : float
+        A placement shifted off the region's centre (see
+        :meth:`ManipulationPlanner._variants`) keeps at least this much more
+        room to the walls than the centred placement's margin (m).
     """
 
     pregrasp: float = 0.10
@@ -93,6 +97,7 @@ class PlannerConfig:
     turn_steps: int = 8
     max_edges: int = 400
     suction_press: float = 0.0
+    shift_keep: float = 0.01
 
 
 @dataclass
@@ -317,6 +322,48 @@ class ManipulationPlanner:
             q = q_next
         return q_above, np.array(descent)
 
+    def _targets(self, arm: str, T_obj_tool: np.ndarray, fits: list[Placement]) -> list[Placement]:
+        """The centred placements, then the shifted variants of those the tool can hold."""
+        tool = self.model.specs[arm].tool
+        out = list(fits)
+        for pl in fits:
+            T = pl.T_world_obj @ T_obj_tool
+            if -T[2, 2] < self.config.min_down:
+                continue
+            if isinstance(tool, SuctionTool) and not tool.orientation_feasible(T):
+                continue
+            out.extend(self._variants(arm, T_obj_tool, pl)[1:])
+        return out
+
+    def _variants(self, arm: str, T_obj_tool: np.ndarray, pl: Placement) -> list[Placement]:
+        """The placement ``pl`` centred (the paper's), then shifted within its room.
+
+        Shifts (in the region's x and y, at most the room left on each side less
+        ``shift_keep``): the tool's axis as near the region's centre as the room
+        allows (the hand and wrist keep away from the walls), then the object
+        toward the arm's base (a shorter reach). Shifts under 1 cm are dropped.
+        """
+        out = [pl]
+        T_wr = self.cell.region.T_world_region
+        half = np.maximum(np.asarray(pl.clearance[:2]) / 2 - self.config.shift_keep, 0.0)
+        if not np.any(half > 0.01):
+            return out
+        R = T_wr[:3, :3]
+        tool_xy = ((pl.T_world_obj @ T_obj_tool)[:3, 3] - T_wr[:3, 3]) @ R
+        base = (self.model.specs[arm].T_world_base[:3, 3] - T_wr[:3, 3]) @ R
+        toward = base[:2] / max(float(np.linalg.norm(base[:2])), 1e-9)
+        shifts: list[np.ndarray] = []
+        for wanted in (-tool_xy[:2], toward):  # 1 m toward the base: as far as the room allows
+            d = np.clip(wanted, -half, half)
+            if np.linalg.norm(d) < 0.01 or any(np.linalg.norm(d - e) < 0.01 for e in shifts):
+                continue
+            shifts.append(d)
+            T = pl.T_world_obj.copy()
+            T[:3, 3] += R[:, :2] @ d
+            room = pl.clearance - 2 * np.abs(np.append(d, 0.0))
+            out.append(Placement(pl.index, pl.R_region_box, T, room))
+        return out
+
     def _path(self, arm, q_a, q_b, **kw) -> np.ndarray | None:
         plan = self.motion.plan(arm, q_a, q_b, max_edges=self.config.max_edges, **kw)
         if not plan.success:
@@ -432,7 +479,7 @@ class ManipulationPlanner:
         # 2. gripper pick + gripper place, then 3. suction pick + suction place
         for tool in ("gripper", "suction"):
             for p in pick_list(tool, 6, True):
-                for pl in fits:
+                for pl in self._targets(p.arm, p.T_obj_tool, fits):
                     place = self._place(est, p.arm, p.T_obj_tool, p.q_lift, pl)
                     if place is None:
                         continue
@@ -506,7 +553,7 @@ class ManipulationPlanner:
             )
         q_now = np.asarray(state.joints[arm], dtype=np.float64)
         T_world_tool = est.T_world_obj @ T_obj_tool
-        for pl in fits:
+        for pl in self._targets(arm, T_obj_tool, fits):
             place = self._place(est, arm, T_obj_tool, q_now, pl)
             if place is None:
                 continue
@@ -602,7 +649,7 @@ class ManipulationPlanner:
                 ):
                     self._no("taker's approach in collision")
                     continue
-                for pl in fits:
+                for pl in self._targets(taker, T_obj_tool_r, fits):
                     place = self._place(est_h, taker, T_obj_tool_r, q_take, pl)
                     if place is None:
                         continue

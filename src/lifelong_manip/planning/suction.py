@@ -8,10 +8,15 @@ lie within ``flatness`` of the plane through the point whose normal is their
 least-squares normal (the suction normal), and the disc is covered out to its
 rim (a surface point on that plane within ``rim_gap`` of each of eight rim
 points).
-Points are ranked by their distance from the centre of their surface patch
-(the candidates at the same height, grouped), nearest first, so that the
-first points are the centres of the patches; patches of fewer than
-``min_patch`` candidates are dropped.
+Points are ranked by how flat the surface under the cup is (the largest
+distance of a disc point from the plane through the point with the cup's own
+axis, the point's normal), plus ``centre_weight`` times their distance from
+the centre of their surface patch (the candidates at the same height,
+grouped), so that the first points are the flattest, most central ones: a cup
+on a face's centre rather than on a bottle's curved shoulder, where the lip
+would stand off the surface by a few millimetres once the arm's and the
+object's small errors add. Patches of fewer than ``min_patch`` candidates are
+dropped.
 """
 
 from __future__ import annotations
@@ -43,6 +48,9 @@ class SuctionConfig:
         At most this many candidates are tested (evenly spread).
     min_patch : int
         Patches with fewer sealable candidates are noise and dropped.
+    centre_weight : float
+        Metres of unflatness one metre of distance from the patch centre costs
+        in the ranking.
     """
 
     min_nz: float = 0.8
@@ -50,6 +58,7 @@ class SuctionConfig:
     rim_gap: float = 0.004
     max_candidates: int = 600
     min_patch: int = 5
+    centre_weight: float = 0.03
 
 
 @dataclass(frozen=True)
@@ -62,12 +71,15 @@ class SuctionPoint:
     normal : (3,) float64
         Unit outward surface normal.
     distance : float
-        Distance from the centre of its surface patch (m), the ranking.
+        Distance from the centre of its surface patch (m).
+    unflatness : float
+        Largest distance of a surface point under the cup from the cup's plane (m).
     """
 
     point: np.ndarray
     normal: np.ndarray
     distance: float
+    unflatness: float = 0.0
 
     def T_obj_tool(self, yaw: float = 0.0) -> np.ndarray:
         """Cup pose in the object frame: lip at the point, +z into the surface, turned ``yaw``."""
@@ -89,6 +101,7 @@ class SuctionPoint:
             "point": self.point.tolist(),
             "normal": self.normal.tolist(),
             "distance": self.distance,
+            "unflatness": self.unflatness,
         }
 
 
@@ -113,7 +126,7 @@ def suction_points(
     tree = cKDTree(S)
     r = tool.radius
     angles = np.linspace(0, 2 * np.pi, 8, endpoint=False)
-    kept, fitted = [], {}
+    kept, unflat = [], {}
     for i in cand:
         p = S[i]
         near = np.asarray(tree.query_ball_point(p, r))
@@ -137,7 +150,8 @@ def suction_points(
         on_plane = np.abs((S[nearest] - p) @ n) <= cfg.flatness
         if np.all(gap <= cfg.rim_gap) and np.all(on_plane):
             kept.append(i)
-            fitted[i] = n
+            # What the cup meets: the disc against the plane of its own axis.
+            unflat[i] = float(np.max(np.abs((Q - p) @ N[i])))
     if not kept:
         return []
     kept = np.asarray(kept)
@@ -151,9 +165,10 @@ def suction_points(
             continue  # a speck of noise, not a face
         centre = S[members].mean(axis=0)
         pts = [
-            SuctionPoint(S[i].copy(), N[i].copy(), float(np.linalg.norm(S[i] - centre)))
+            SuctionPoint(S[i].copy(), N[i].copy(), float(np.linalg.norm(S[i] - centre)), unflat[i])
             for i in members
         ]
         patches.extend(pts)
-    patches.sort(key=lambda s: s.distance)  # each patch's centre first
+    # The flattest, most central points first.
+    patches.sort(key=lambda s: s.unflatness + cfg.centre_weight * s.distance)
     return patches
