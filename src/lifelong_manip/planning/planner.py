@@ -80,6 +80,9 @@ class PlannerConfig:
         A motion query gives up after checking this many roadmap edges.
     suction_press : float
         How far the cup's lip is driven past the surface at a suction grasp (m).
+    max_hidden : float
+        Largest fraction of the object the picking arm may hide from the camera
+        at the lift (the object is tracked from there on).
     shift_keep : float
         A placement shifted off the region's centre (see
         :meth:`ManipulationPlanner._variants`) keeps at least this much more
@@ -97,6 +100,7 @@ class PlannerConfig:
     turn_steps: int = 8
     max_edges: int = 400
     suction_press: float = 0.0
+    max_hidden: float = 0.5
     shift_keep: float = 0.01
 
 
@@ -109,6 +113,10 @@ class _Pick:
     q_pre: np.ndarray
     q_grasp: np.ndarray
     q_lift: np.ndarray
+    #: Waypoints of the straight approach (after ``q_pre``, ending at ``q_grasp``)
+    #: and of the straight lift (after ``q_grasp``, ending at ``q_lift``).
+    descend: np.ndarray | None = None
+    lift: np.ndarray | None = None
 
 
 def _translate(T: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -202,6 +210,16 @@ class ManipulationPlanner:
         pts = est.shell @ T_tool_obj[:3, :3].T + T_tool_obj[:3, 3]
         return AttachedObject(arm, pts)
 
+    def _hides(self, arm: str, q: np.ndarray, points_world: np.ndarray) -> bool:
+        """Whether the arm at ``q`` (the other at home) hides most of the points from the camera.
+
+        The object must stay in view while it is tracked and fused.
+        """
+        joints = dict(self.home)
+        joints[arm] = np.asarray(q, dtype=np.float64)
+        state = RobotState(joints)
+        return self.model.hidden_fraction(self.camera, state, points_world) > self.config.max_hidden
+
     def _gripper_clear_of_table(self, T_world_tool: np.ndarray) -> bool:
         for lo, hi in gripper_boxes(self.model.specs[self.gripper_arm].tool, 0.08):
             corners = np.array(
@@ -262,23 +280,57 @@ class ManipulationPlanner:
         q_grasp = self._ik(arm, T, q_from, free=False)
         if q_grasp is None:
             return self._no(f"{tool} grasp out of reach")
-        q_pre = self._ik(arm, _translate(T, -cfg.pregrasp * T[:3, 2]), q_grasp)
-        q_lift = self._ik(arm, _translate(T, cfg.lift * _Z), q_grasp)
-        if q_pre is None or q_lift is None:
+        # Straight lines in the tool's space (a joint-space interpolation from the
+        # pre-grasp can swing the tool sideways into the object).
+        back = self._line(arm, q_grasp, T, -T[:3, 2], cfg.pregrasp)
+        up = self._line(arm, q_grasp, T, _Z, cfg.lift)
+        if back is None or up is None:
             return self._no(f"{tool} pre-grasp or lift out of reach")
+        q_pre, q_lift = back[-1], up[-1]
+        descend = np.vstack([back[::-1][1:], q_grasp[None]])
         obstacles = est.world_shell()
         if self.collision.in_collision(arm, q_pre, obstacles=obstacles):
             return self._no(f"{tool} pre-grasp in collision")
-        if not self.fine.segment_free(
-            arm, q_pre, q_grasp, obstacles=obstacles, ignore_tool_obstacles=True
+        if not self._line_free(
+            arm, np.vstack([q_pre[None], descend]), obstacles=obstacles, ignore_tool_obstacles=True
         ):
             return self._no(f"{tool} approach to the grasp in collision")
         attached = self._attached(arm, est, T)
         if self.collision.in_collision(arm, q_lift, attached=attached):
             return self._no(f"{tool} lift in collision")
-        if not self.fine.segment_free(arm, q_grasp, q_lift):
+        if not self._line_free(arm, np.vstack([q_grasp[None], up])):
             return self._no(f"{tool} lift path in collision")
-        return _Pick(arm, tool, T_obj_tool, T, q_pre, q_grasp, q_lift)
+        if self._hides(arm, q_lift, est.world_shell() + cfg.lift * _Z):
+            return self._no(f"the {arm} arm would hide the object from the camera at the lift")
+        return _Pick(arm, tool, T_obj_tool, T, q_pre, q_grasp, q_lift, descend, up)
+
+    def _line(
+        self, arm: str, q0: np.ndarray, T0: np.ndarray, d: np.ndarray, dist: float, step=0.02
+    ) -> np.ndarray | None:
+        """Joint waypoints ``(k, 7)`` that move the tool straight from ``T0`` (at ``q0``).
+
+        The tool goes ``dist`` along the unit direction ``d`` (world), orientation
+        kept, in steps of at most ``step``; each step's IK is seeded with the last,
+        and a joint jump over 0.35 rad (another branch) is no line. Excludes ``q0``;
+        None when a step has no solution.
+        """
+        chain = self.model.chains[arm]
+        link = self.model.specs[arm].tool.link
+        n = max(1, int(np.ceil(dist / step)))
+        out, q = [], np.asarray(q0, dtype=np.float64)
+        for k in range(1, n + 1):
+            q_k = chain.inverse_kinematics(link, _translate(T0, d * dist * k / n), [q])
+            if q_k is None or np.max(np.abs(q_k - q)) > 0.35:
+                return None
+            out.append(q_k)
+            q = q_k
+        return np.array(out)
+
+    def _line_free(self, arm: str, qs: np.ndarray, **kw) -> bool:
+        """Whether each segment between consecutive waypoints is free by the fine model."""
+        return all(
+            self.fine.segment_free(arm, a, b, **kw) for a, b in zip(qs[:-1], qs[1:], strict=True)
+        )
 
     def _place(
         self, est_at_pick: ObjectEstimate, arm: str, T_obj_tool: np.ndarray, q_from, pl: Placement
@@ -394,7 +446,13 @@ class ManipulationPlanner:
         if approach is None:
             return None
         return Pick(
-            p.arm, p.tool, p.T_obj_tool, p.T_world_tool, approach, p.q_grasp[None], p.q_lift[None]
+            p.arm,
+            p.tool,
+            p.T_obj_tool,
+            p.T_world_tool,
+            approach,
+            p.q_grasp[None] if p.descend is None else p.descend,
+            p.q_lift[None] if p.lift is None else p.lift,
         )
 
     # ----------------------------------------------------------- decision
@@ -633,16 +691,17 @@ class ManipulationPlanner:
                 if q_take is None:
                     self._no("taker's grasp out of reach")
                     continue
-                q_pre = self._ik(taker, _translate(T_take, -cfg.pregrasp * T_take[:3, 2]), q_take)
-                if q_pre is None:
+                back = self._line(taker, q_take, T_take, -T_take[:3, 2], cfg.pregrasp)
+                if back is None:
                     self._no("taker's pre-grasp out of reach")
                     continue
+                q_pre = back[-1]
+                take_path = np.vstack([back[::-1][1:], q_take[None]])
                 if self.collision.in_collision(
                     taker, q_pre, other_q=q_give, obstacles=est_h.world_shell()
-                ) or not self.fine.segment_free(
+                ) or not self._line_free(
                     taker,
-                    q_pre,
-                    q_take,
+                    np.vstack([q_pre[None], take_path]),
                     other_q=q_give,
                     obstacles=est_h.world_shell(),
                     ignore_tool_obstacles=True,
@@ -660,9 +719,10 @@ class ManipulationPlanner:
                         other_q=q_give,
                         obstacles=est_h.world_shell(),
                     )
-                    q_up = self._ik(giver, _translate(T_give, 0.06 * _Z), q_give)
-                    if approach is None or q_up is None:
+                    up = self._line(giver, q_give, T_give, _Z, 0.06)
+                    if approach is None or up is None:
                         continue
+                    q_up = up[-1]
                     give_back = self._path(giver, q_up, self.home[giver], other_q=q_take)
                     if give_back is None:
                         continue
@@ -679,8 +739,8 @@ class ManipulationPlanner:
                         T_obj_tool_r,
                         np.vstack([p.q_lift[None], giver_path]),
                         approach,
-                        q_take[None],
-                        np.vstack([q_up[None], give_back]),
+                        take_path,
+                        np.vstack([up, give_back]),
                         np.zeros((0, 7)),
                     )
                     return [hand, fin]
