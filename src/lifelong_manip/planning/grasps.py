@@ -3,7 +3,7 @@
 A grasp is a pair of surface points whose normals oppose each other within the
 friction cone (half-angle ``atan(friction)``, with ``friction = 0.5``), no
 farther apart than the gripper opens (less a clearance), and a closing axis
-through both. For each pair, approach directions are tried every 45 degrees
+through both. For each pair, approach directions are tried every 30 degrees
 around the closing axis; a grasp is kept when the open fingers and the palm,
 modelled as three boxes in the tool frame, hold none of U's boundary points
 (points between the finger pads are the object being grasped).
@@ -53,7 +53,7 @@ class GraspConfig:
     clearance: float = 0.006
     min_width: float = 0.01
     n_samples: int = 300
-    n_approaches: int = 8
+    n_approaches: int = 12
     pad_offset: float = 0.012
 
 

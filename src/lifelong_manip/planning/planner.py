@@ -230,21 +230,32 @@ class ManipulationPlanner:
     ) -> list[tuple[np.ndarray, np.ndarray]]:
         """Candidate ``(T_obj_tool, T_world_tool)`` for one tool, best first.
 
-        ``keep(T_obj_tool) -> bool``, if given, filters before the count is cut.
+        ``keep(T_obj_tool) -> float | None``, if given, filters before the count is
+        cut (None drops the pose); for the gripper, its value (how much the tool
+        points down at the best placement) adds to the ranking, as does an
+        approach that points away from the arm's base (the hand comes from the
+        arm's side of the object, within reach).
         """
         cfg = self.config
         out = []
         if tool == "gripper":
             grasps = self._grasps_of(est)
+            base = self.model.specs[self.gripper_arm].T_world_base[:3, 3]
             scored = []
             for g in grasps:
                 T = est.T_world_obj @ g.T_obj_tool
                 down = -T[2, 2]  # approach from above is preferred
                 if down < -0.2 or not self._gripper_clear_of_table(T):
                     continue
-                if keep is not None and not keep(g.T_obj_tool):
-                    continue
-                scored.append((g.quality + 0.5 * down, g.T_obj_tool, T))
+                score = g.quality + 0.5 * down
+                if keep is not None:
+                    at_place = keep(g.T_obj_tool)
+                    if at_place is None:
+                        continue
+                    score += 0.5 * at_place
+                out_xy = T[:2, 3] - base[:2]
+                score += 0.3 * float(T[:2, 2] @ out_xy) / max(float(np.linalg.norm(out_xy)), 1e-9)
+                scored.append((score, g.T_obj_tool, T))
             scored.sort(key=lambda s: -s[0])
             out = [(a, b) for _, a, b in scored[: cfg.max_grasps]]
         else:
@@ -255,7 +266,9 @@ class ManipulationPlanner:
                     # The cup presses into the surface a little, as a bellows cup does.
                     T_obj_tool[:3, 3] += cfg.suction_press * T_obj_tool[:3, 2]
                     T = est.T_world_obj @ T_obj_tool
-                    if tool_spec.orientation_feasible(T) and (keep is None or keep(T_obj_tool)):
+                    if tool_spec.orientation_feasible(T) and (
+                        keep is None or keep(T_obj_tool) is not None
+                    ):
                         out.append((T_obj_tool, T))
         return out
 
@@ -475,16 +488,18 @@ class ManipulationPlanner:
         g_arm, s_arm = self.gripper_arm, self.suction_arm
         picks: dict[tuple[str, bool], list[_Pick]] = {}
 
-        def placeable(arm: str, T_obj_tool: np.ndarray) -> bool:
+        def placeable(arm: str, T_obj_tool: np.ndarray) -> float | None:
+            """How much the tool points down at its best placement; None if at none."""
             tool_spec = self.model.specs[arm].tool
+            best = None
             for pl in fits:
                 T = pl.T_world_obj @ T_obj_tool
                 if -T[2, 2] < self.config.min_down:
                     continue
                 if isinstance(tool_spec, SuctionTool) and not tool_spec.orientation_feasible(T):
                     continue
-                return True
-            return False
+                best = max(-T[2, 2], best or -1.0)
+            return best
 
         def pick_list(tool: str, limit: int, for_place: bool) -> list[_Pick]:
             arm = g_arm if tool == "gripper" else s_arm
