@@ -102,3 +102,46 @@ def _on_table(z):
     T = np.eye(4)
     T[:3, 3] = (0.45, 0.0, z)
     return T
+
+
+def test_a_pick_approaches_and_lifts_along_straight_lines(world, planner):
+    _reset(world)
+    asset = builtin_object("sugar_box")
+    body = world.setup_task(Task(0, "sugar_box", 2, 0.3, (0.45, 0.0)), asset)
+    est = ObjectEstimate.from_mesh(asset.mesh, world.judge.object_pose(body))
+    plan = planner.plan(est)
+    assert plan.success, plan.reason
+    pick = plan.actions[0]
+    T = pick.T_world_tool
+    pre = planner.model.tool_pose(pick.arm, pick.approach[-1])
+    np.testing.assert_allclose(pre[:3, 3], T[:3, 3] - planner.config.pregrasp * T[:3, 2], atol=3e-3)
+    # Every waypoint of the descent lies on the approach axis, the lift straight above.
+    for q in pick.descend:
+        p = planner.model.tool_pose(pick.arm, q)[:3, 3] - T[:3, 3]
+        assert np.linalg.norm(p - (p @ T[:3, 2]) * T[:3, 2]) < 3e-3
+    assert len(pick.descend) >= 5 and len(pick.lift) >= 6
+    for q in pick.lift:
+        p = planner.model.tool_pose(pick.arm, q)[:3, 3] - T[:3, 3]
+        assert np.linalg.norm(p[:2]) < 3e-3 and -1e-3 < p[2] <= planner.config.lift + 3e-3
+
+
+def test_shifted_placements_keep_the_object_inside_the_region(planner):
+    from lifelong_manip.planning.placement import placements
+
+    est = ObjectEstimate.from_mesh(trimesh.creation.box((0.16, 0.06, 0.04)), np.eye(4))
+    region = planner.cell.region
+    T_obj_tool = np.eye(4)
+    T_obj_tool[:3, :3] = np.diag([1.0, -1.0, -1.0])  # from above
+    T_obj_tool[:3, 3] = [0.06, 0.0, 0.02]  # off the centre: the shift brings the tool in
+    shifted = 0
+    for pl in placements(est, region):
+        variants = planner._variants(planner.gripper_arm, T_obj_tool, pl)
+        assert variants[0] is pl
+        shifted += len(variants) - 1
+        for v in variants[1:]:
+            pts = est.moved(v.T_world_obj).world_shell()
+            local = (pts - region.T_world_region[:3, 3]) @ region.T_world_region[:3, :3]
+            room = region.inner_size[:2] / 2 - 0.004 - planner.config.shift_keep
+            assert np.all(np.abs(local[:, :2]) <= room + 1e-6)
+            assert np.all(v.clearance >= -1e-9)
+    assert shifted > 0
