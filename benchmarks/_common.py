@@ -2,29 +2,12 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-
 import numpy as np
 
+from lifelong_manip.experiments.machine import cpu_model, machine
 from lifelong_manip.geometry.se3 import make_transform, rotation_about_axis
 
-
-def cpu_model() -> str:
-    """The CPU's model name as ``lscpu`` reports it, or ``"unknown"``."""
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    for line in out.splitlines():
-        if line.startswith("Model name"):
-            return line.split(":", 1)[1].strip()
-    return "unknown"
-
-
-def machine() -> str:
-    """One line: the CPU model and the number of logical cores."""
-    return f"{cpu_model()}, {os.cpu_count()} logical cores"
+__all__ = ["cpu_model", "machine", "turn_poses"]
 
 
 def turn_poses(T0: np.ndarray, n_frames: int) -> list[np.ndarray]:

@@ -2,6 +2,10 @@
 
 Subcommands
 -----------
+run
+    The main job: a lifelong sequence of constrained placement tasks in
+    simulation with the proposed system, its no-reuse ablation and the
+    baseline; prints Table I and writes results, plots and a report.
 scene
     Set up one generated task in simulation and write its RGB-D frame,
     camera, task and robot state to a folder.
@@ -195,9 +199,11 @@ def build_parser() -> argparse.ArgumentParser:
     reg.add_argument("--seed", type=int, default=0)
     reg.set_defaults(func=_cmd_register)
 
+    from .experiments.cli import add_run_parser
     from .memory.cli import add_memory_parser
     from .recognition.cli import add_ablate_parser
 
+    add_run_parser(sub)
     add_memory_parser(sub)
     add_ablate_parser(sub)
     return parser

@@ -105,3 +105,19 @@ def test_robot_pixel_mask_from_its_own_model(model):
     # Something in front of the arm (nearer to the camera) is not masked out.
     observed = np.where(mask, 0.1, 0.0).astype(np.float32)
     assert not model.pixel_mask(camera, reach, observed_depth=observed, dilate_px=0).any()
+
+
+def test_hidden_fraction_counts_points_behind_the_arm(model):
+    cam = default_camera(LAYOUT)
+    home = RobotState({a: np.asarray(s.home) for a, s in model.specs.items()})
+    rng = np.random.default_rng(0)
+    on_table = rng.uniform([0.40, -0.10, 0.0], [0.50, 0.0, 0.05], (200, 3))
+    assert model.hidden_fraction(cam, home, on_table) == 0.0
+    # Points just behind a link of the arm, seen from the camera, are hidden.
+    link = model.link_pose("left", model.specs["left"].tool.link, home.joints["left"])[:3, 3]
+    ray = link - cam.position
+    behind = cam.position + ray * 1.3 + rng.normal(0, 0.002, (50, 3))
+    assert model.hidden_fraction(cam, home, behind) > 0.9
+    assert model.hidden_fraction(cam, home, np.zeros((0, 3))) == 0.0
+    outside = np.array([[0.0, 5.0, 0.0]])
+    assert model.hidden_fraction(cam, home, outside) == 1.0

@@ -343,3 +343,30 @@ def test_skip_carved_leaves_carved_blocks_and_fuses_the_rest():
     np.testing.assert_array_equal(vol.weight[tuple(full)][other], ref.weight[tuple(full)][other])
     # The plain update did touch the carved blocks (their weights grew).
     assert np.any(ref.weight[tuple(full)][~other] != vol.weight[tuple(full)][~other])
+
+
+def test_exclude_space_frees_only_unseen_voxels_in_the_boxes():
+    cam, depth, mask = _box_views(1)[0]
+    frame = RGBDFrame(np.full((*depth.shape, 3), 128, np.uint8), depth, cam)
+    table = Plane.from_point_normal(np.zeros(3), np.array([0.0, 0.0, 1.0]))
+    vol = TSDFVolume.from_first_view(frame, mask, table, CFG)
+    before = vol.conservative_mask().copy()
+    tsdf_before = vol.tsdf.copy()
+    # The camera looks from +x: the shadow reaches past x = -0.04, where the box
+    # ends. A wall at x <= -0.05 cuts it.
+    wall = (
+        np.array([[1, 0, 0, -0.55], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]),
+        np.full(3, 0.5),
+    )
+    freed = vol.exclude_space([wall])
+    after = vol.conservative_mask()
+    T = vol.T_world_obj
+    world = _centres(vol) @ T[:3, :3].T + T[:3, 3]
+    in_wall = world[..., 0] <= -0.05 + 1e-9
+    assert freed == int(np.count_nonzero(before & in_wall)) and freed > 0
+    assert not (after & in_wall).any()
+    np.testing.assert_array_equal(after[~in_wall], before[~in_wall])
+    # The observed surface and everything outside U is untouched.
+    untouched = ~before | ~in_wall
+    np.testing.assert_array_equal(vol.tsdf[untouched], tsdf_before[untouched])
+    assert vol.exclude_space([]) == 0

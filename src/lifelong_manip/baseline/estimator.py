@@ -13,6 +13,8 @@
     (``ok``, ``reason``): a frame with no object pixels, a fit that does not
     converge or an object that left the view is a clean failure, counted by the
     pipeline, never an exception.
+``exclude_space(boxes)``
+    Boxes where the object cannot be (the static cell's) leave U.
 ``estimate()``
     The :class:`~lifelong_manip.planning.estimate.ObjectEstimate` (S, U's shell,
     the box of Ô, the pose) that the planner consumes.
@@ -100,6 +102,9 @@ class ObjectEstimator(Protocol):
         self, frame: RGBDFrame, T_world_ee: np.ndarray, robot_mask: np.ndarray | None = None
     ) -> UpdateResult:
         """Track and fuse one in-hand frame; ``robot_mask (H, W) bool`` the robot's pixels."""
+
+    def exclude_space(self, boxes) -> int:
+        """Mark unseen space in ``boxes`` (``(T_world_box (4, 4), half_extents (3,))``) free."""
 
     def estimate(self) -> ObjectEstimate:
         """The planner's object estimate at the current pose."""
@@ -292,6 +297,12 @@ class OccupancyEstimator:
             True, "", self.T_world_obj.copy(), time.perf_counter() - t0, result.fitness
         )
 
+    def exclude_space(self, boxes) -> int:
+        """:meth:`OccupancyGrid.exclude_space` at the current pose; returns cells freed."""
+        if self.grid is None or self.T_world_obj is None:
+            raise RuntimeError("exclude_space() before initialize()")
+        return self.grid.exclude_space(boxes, self.T_world_obj)
+
     def estimate(self) -> ObjectEstimate:
         """The grid's :class:`ObjectEstimate` at the tracked pose.
 
@@ -424,6 +435,12 @@ class TSDFEstimator:
         return UpdateResult(
             ok, reason, r.T_world_obj.copy(), time.perf_counter() - t0, r.support, r.lost
         )
+
+    def exclude_space(self, boxes) -> int:
+        """:meth:`TSDFVolume.exclude_space` at the current pose; returns voxels freed."""
+        if self.volume is None or self.T_world_obj is None:
+            raise RuntimeError("exclude_space() before initialize()")
+        return self.volume.exclude_space(boxes, self.T_world_obj)
 
     def estimate(self) -> ObjectEstimate:
         """:meth:`ObjectEstimate.from_tsdf` at the tracked pose."""

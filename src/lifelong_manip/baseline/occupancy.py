@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numba as nb
@@ -60,6 +61,7 @@ from scipy.spatial import cKDTree
 
 from ..geometry.camera import CameraModel
 from ..geometry.frame import RGBDFrame
+from ..geometry.grid_boxes import grid_cells_in_boxes
 from ..geometry.obb import OrientedBox
 from ..geometry.plane import Plane
 from ..geometry.se3 import invert_transform
@@ -478,6 +480,24 @@ class OccupancyGrid:
         self.misses[below] = _BELOW_TABLE
         self.support = np.array([*n_obj, d_obj], dtype=np.float64)
         self._update_state()
+
+    def exclude_space(
+        self,
+        boxes: Sequence[tuple[np.ndarray, np.ndarray]],
+        T_world_obj: np.ndarray | None = None,
+    ) -> int:
+        """Mark the unseen cells that lie in boxes where the object cannot be as free (for good).
+
+        As :meth:`lifelong_manip.tsdf.TSDFVolume.exclude_space`: ``boxes`` is a
+        sequence of ``(T_world_box (4, 4), half_extents (3,))`` in the world
+        frame, the grid at ``T_world_obj (4, 4)`` (default its own). Returns the
+        cells marked free.
+        """
+        T = self.T_world_obj if T_world_obj is None else np.asarray(T_world_obj, dtype=np.float64)
+        hit = grid_cells_in_boxes(self.state == UNSEEN, self.origin, self.cell_size, T, boxes)
+        self.misses[hit] = _BELOW_TABLE
+        self._update_state()
+        return int(np.count_nonzero(hit))
 
     # ------------------------------------------------------------ integration
     def integrate(

@@ -12,7 +12,7 @@ from .actions import ActivePerception, Handoff, Pick, Place, TaskPlan
 from .collision import AttachedObject, CollisionModel
 from .estimate import ObjectEstimate, grid_subsample
 from .exact import ExactCollisionPeer
-from .execute import ExecutionResult, execute_plan
+from .execute import ExecutionResult, HoldCallback, execute_plan
 from .grasps import GraspConfig, ParallelGrasp, antipodal_grasps, gripper_boxes
 from .lazy_astar import lazy_astar
 from .motion import MotionPlan, MotionPlanner
@@ -27,6 +27,7 @@ __all__ = [
     "CollisionModel",
     "ExactCollisionPeer",
     "ExecutionResult",
+    "HoldCallback",
     "GraspConfig",
     "Handoff",
     "ManipulationPlanner",

@@ -10,6 +10,7 @@ the way) ends the execution with its reason.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,7 +18,11 @@ import numpy as np
 from ..robot.interface import DEFAULT_FPS, ActionResult, FrameCallback, MotionResult, Robot
 from .actions import ActivePerception, Handoff, Pick, Place, TaskPlan
 
-__all__ = ["ExecutionResult", "execute_plan"]
+__all__ = ["ExecutionResult", "HoldCallback", "execute_plan"]
+
+#: ``on_hold(arm, holding)``: called when a tool has taken the object (``holding``
+#: True, after its grasp held) or let it go (False, after its release).
+HoldCallback = Callable[[str, bool], None]
 
 logger = logging.getLogger(__name__)
 
@@ -58,8 +63,14 @@ class _Failed(Exception):
 
 
 class _Runner:
-    def __init__(self, robot: Robot, on_frame: FrameCallback | None, fps: float) -> None:
-        self.robot, self.on_frame, self.fps = robot, on_frame, fps
+    def __init__(
+        self,
+        robot: Robot,
+        on_frame: FrameCallback | None,
+        fps: float,
+        on_hold: HoldCallback | None = None,
+    ) -> None:
+        self.robot, self.on_frame, self.fps, self.on_hold = robot, on_frame, fps, on_hold
         self.frames = 0
 
     def move(self, arm: str, path: np.ndarray, what: str, contact_ok: bool = False) -> str:
@@ -82,12 +93,16 @@ class _Runner:
         if not result.success:
             raise _Failed(f"{what}: {result.reason}")
 
-    def grab(self, tool: str) -> None:
+    def grab(self, arm: str, tool: str) -> None:
         r = self.robot.suction_on() if tool == "suction" else self.robot.close_gripper()
         self.tool(r, f"{tool} grasp")
+        if self.on_hold is not None:
+            self.on_hold(arm, True)
 
-    def release(self, tool: str) -> None:
+    def release(self, arm: str, tool: str) -> None:
         r = self.robot.suction_off() if tool == "suction" else self.robot.open_gripper()
+        if self.on_hold is not None:
+            self.on_hold(arm, False)
         self.tool(r, f"{tool} release")
 
 
@@ -102,6 +117,7 @@ def execute_plan(
     plan: TaskPlan,
     on_frame: FrameCallback | None = None,
     fps: float = DEFAULT_FPS,
+    on_hold: HoldCallback | None = None,
 ) -> ExecutionResult:
     """Follow a plan's actions on a robot.
 
@@ -114,6 +130,10 @@ def execute_plan(
         ``on_frame(frame, state)`` for every frame captured along the way.
     fps : float
         Frames per second of robot time.
+    on_hold : callable, optional
+        ``on_hold(arm, holding)`` when a tool takes the object (after its grasp
+        held) or lets it go (after its release): the pipeline tracks the object
+        with that arm's end-effector motion in between.
 
     Returns
     -------
@@ -121,7 +141,7 @@ def execute_plan(
     """
     if not plan.success:
         return ExecutionResult(False, f"no plan: {plan.reason}")
-    run = _Runner(robot, on_frame, fps)
+    run = _Runner(robot, on_frame, fps, on_hold)
     done: list[str] = []
     try:
         for action in plan.actions:
@@ -129,7 +149,7 @@ def execute_plan(
                 run.move(action.arm, action.approach, "approach")
                 stopped = run.move(action.arm, action.descend, "descent", contact_ok=True)
                 try:
-                    run.grab(action.tool)
+                    run.grab(action.arm, action.tool)
                 except _Failed as failure:
                     raise _Failed(f"{failure} (descent: {stopped or 'reached'})") from None
                 run.move(action.arm, action.lift, "lift")
@@ -140,14 +160,14 @@ def execute_plan(
                 run.move(action.giver, action.giver_path, "to the handoff zone")
                 run.move(action.taker, action.taker_approach, "taker's approach")
                 run.move(action.taker, action.taker_descend, "taker's grasp")
-                run.grab(_tool_of(robot, action.taker))
-                run.release(_tool_of(robot, action.giver))
+                run.grab(action.taker, _tool_of(robot, action.taker))
+                run.release(action.giver, _tool_of(robot, action.giver))
                 run.move(action.giver, action.giver_retreat, "giver's retreat")
                 run.move(action.taker, action.taker_retreat, "taker's retreat")
             elif isinstance(action, Place):
                 run.move(action.arm, action.to_above, "over the region")
                 run.move(action.arm, action.descend, "descent into the region")
-                run.release(_tool_of(robot, action.arm))
+                run.release(action.arm, _tool_of(robot, action.arm))
                 run.move(action.arm, action.retreat, "retreat")
             else:
                 raise TypeError(f"unknown action {action!r}")

@@ -228,6 +228,47 @@ class RobotModel:
             rasterize_depth(v_cam, faces, camera.K, camera.shape, out=depth)
         return depth
 
+    def hidden_fraction(
+        self,
+        camera: CameraModel,
+        state: RobotState,
+        points_world: np.ndarray,
+        tolerance: float = 0.01,
+    ) -> float:
+        """Fraction of points that the robot at ``state`` hides from the camera.
+
+        Parameters
+        ----------
+        camera : CameraModel
+        state : RobotState
+        points_world : (n, 3) float
+            World points (e.g. the held object's conservative volume).
+        tolerance : float
+            A point is hidden where the robot's surface lies more than this (m)
+            in front of it along its pixel's ray.
+
+        Returns
+        -------
+        float
+            In [0, 1]; points outside the image count as hidden (the camera
+            cannot see them either). 0 for no points.
+        """
+        points = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
+        if len(points) == 0:
+            return 0.0
+        depth = self.render_depth(camera, state)
+        T = camera.T_cam_world
+        p_cam = points @ T[:3, :3].T + T[:3, 3]
+        uv, z = camera.project(p_cam)
+        inside = (z > 0) & camera.in_image(uv)
+        hidden = ~inside
+        uv = np.where(inside[:, None], uv, 0.0)
+        u = np.clip(uv[:, 0].astype(np.int64), 0, camera.shape[1] - 1)
+        v = np.clip(uv[:, 1].astype(np.int64), 0, camera.shape[0] - 1)
+        robot = depth[v, u]
+        hidden |= inside & (robot > 0) & (robot < z - tolerance)
+        return float(hidden.mean())
+
     def pixel_mask(
         self,
         camera: CameraModel,

@@ -27,6 +27,7 @@ shrinks as new views carve free space.
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,6 +37,7 @@ from skimage import measure
 
 from ..geometry.camera import CameraModel
 from ..geometry.frame import RGBDFrame
+from ..geometry.grid_boxes import grid_cells_in_boxes
 from ..geometry.obb import OrientedBox
 from ..geometry.plane import Plane
 from .integrate import carving_depth, integrate_kernel, pixel_labels
@@ -475,6 +477,36 @@ class TSDFVolume:
         self.tsdf[below] = self.truncation
         self.weight[below] = np.maximum(self.weight[below], 1.0)
         self.carved[below] = 1
+
+    def exclude_space(
+        self,
+        boxes: Sequence[tuple[np.ndarray, np.ndarray]],
+        T_world_obj: np.ndarray | None = None,
+    ) -> int:
+        """Mark the voxels of U that lie in boxes where the object cannot be as free (for good).
+
+        For space the robot knows the object cannot occupy whatever the camera
+        saw: the static cell's boxes (bin walls, torso) and the outside of the
+        objects' area, as the table bounds the first view's shadow.
+
+        Parameters
+        ----------
+        boxes : sequence of (T_world_box (4, 4), half_extents (3,))
+            Oriented boxes in the world frame.
+        T_world_obj : (4, 4) float, optional
+            Where the volume is (default its own ``T_world_obj``).
+
+        Returns
+        -------
+        int
+            Voxels of U marked free.
+        """
+        T = self.T_world_obj if T_world_obj is None else np.asarray(T_world_obj, dtype=np.float64)
+        hit = grid_cells_in_boxes(self.conservative_mask(), self.origin, self.voxel_size, T, boxes)
+        self.tsdf[hit] = self.truncation
+        self.weight[hit] = np.maximum(self.weight[hit], 1.0)
+        self.carved[hit] = 1
+        return int(np.count_nonzero(hit))
 
     def _signed_height(self, table: Plane) -> np.ndarray:
         """Signed distance of every voxel centre to a world plane, ``(nx, ny, nz)``."""

@@ -1,0 +1,634 @@
+"""The lifelong pipeline: recognise, register or start a model, plan, execute, remember.
+
+One task (:meth:`LifelongPipeline.run_task`), as the paper's Fig. 2 orders it:
+
+1. **Perceive.** Capture a frame; the robot's own pixels come from its model
+   (:meth:`RobotModel.pixel_mask`), the table from RANSAC
+   (:func:`~lifelong_manip.perception.find_table`) and the object from the
+   depth segmentation (:func:`~lifelong_manip.perception.segment_object`).
+2. **Recognise** (proposed system only): the crop's features against the cluster
+   centres of every remembered object (:class:`~lifelong_manip.recognition.Recognizer`).
+3. **Register or start.** A recognised object's stored TSDF is registered by the
+   particle filter with its rejection tests
+   (:meth:`~lifelong_manip.pose.ParticleFilter.estimate`); accepted, it is the
+   estimate (the first view fused into it at the registered pose); not
+   recognised or rejected, a new model starts from the view
+   (:meth:`ObjectEstimator.initialize`). The shape uncertainty ratio is the
+   conservative volume used over that of the first view's model.
+4. **Plan and execute** (:class:`~lifelong_manip.planning.ManipulationPlanner`,
+   :func:`~lifelong_manip.planning.execute_plan`), tracking and fusing every
+   frame while a tool holds the object; after active perception the rest of the
+   task is planned again from the hand (:meth:`ManipulationPlanner.plan_held`).
+5. **Remember** (proposed system only): the model, the task's features and the
+   re-clustered centres go to the object memory (a new record, or an update of
+   the registered one).
+
+The same class runs the three systems of the experiments (:data:`SYSTEMS`):
+``proposed`` (TSDF, particle filter, memory), ``no_reuse`` (TSDF and particle
+filter, every object new) and ``baseline`` (Mitash et al. 2020: occupancy grid
+and ICP, every object new). The pipeline talks to the world only through the
+:class:`~lifelong_manip.robot.Robot` interface and reads no simulator truth;
+which object a task really was, and whether it succeeded, is the evaluation's
+business (:mod:`lifelong_manip.experiments.lifelong`).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .baseline.estimator import ObjectEstimator, OccupancyEstimator, TSDFEstimator
+from .geometry.frame import RGBDFrame
+from .geometry.se3 import invert_transform
+from .memory import ObjectMemory
+from .perception import find_table, segment_object
+from .planning import ManipulationPlanner, ObjectEstimate, TaskPlan, execute_plan
+from .pose import ParticleFilter, ParticleFilterConfig, TrackerConfig, pixels_in_box
+from .recognition import MIN_OBJECT_PIXELS, ObjectFeatures, Recognizer
+from .recognition.crop import crop_object, crop_scale, rotations
+from .robot.interface import DEFAULT_FPS, Robot
+from .tsdf import TSDFConfig
+
+__all__ = ["SYSTEMS", "LifelongPipeline", "PipelineConfig", "TaskRecord"]
+
+logger = logging.getLogger(__name__)
+
+#: The systems of the experiments, in Table I's order.
+SYSTEMS = ("proposed", "no_reuse", "baseline")
+
+#: ``progress(stage, frames)``: the pipeline's stage ("perceive", "recognise",
+#: "register", "plan", the action being executed, "remember") and the frames
+#: captured so far in the task.
+ProgressCallback = Callable[[str, int], None]
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Parameters of the pipeline.
+
+    Attributes
+    ----------
+    system : {"proposed", "no_reuse", "baseline"}
+        Which system runs (see the module docstring).
+    fps : float
+        Frames per second of robot time captured during execution.
+    tsdf : TSDFConfig
+        New models (proposed and no_reuse).
+    registration : ParticleFilterConfig
+        The particle filter that registers a stored model.
+    tracker : TrackerConfig
+        In-hand tracking of a TSDF model.
+    k : int
+        Cluster centres per remembered object (paper: 64).
+    delta : float or None
+        Novelty threshold of recognition (None: the descriptor's default).
+    feature_views : int
+        In-hand views whose features are kept per task, besides the first view.
+    max_occlusion : float
+        An in-hand view is kept for features only if at most this fraction of
+        the object's box pixels is the robot's.
+    area_margin : float
+        The first view's unseen space is cut at the objects' area of the layout
+        grown by this much (m), and at the static cell's boxes.
+    seed : int
+        Seed of the pipeline's random generator.
+    """
+
+    system: str = "proposed"
+    fps: float = DEFAULT_FPS
+    tsdf: TSDFConfig = TSDFConfig()
+    registration: ParticleFilterConfig = ParticleFilterConfig()
+    tracker: TrackerConfig = TrackerConfig()
+    k: int = 64
+    delta: float | None = None
+    feature_views: int = 8
+    max_occlusion: float = 0.15
+    area_margin: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.system not in SYSTEMS:
+            raise ValueError(f"system must be one of {SYSTEMS}, got {self.system!r}")
+        if not self.fps > 0:
+            raise ValueError(f"fps must be > 0, got {self.fps}")
+        if self.k < 1 or self.feature_views < 0:
+            raise ValueError(
+                f"need k >= 1 and feature_views >= 0, got {self.k}, {self.feature_views}"
+            )
+
+    @property
+    def uses_memory(self) -> bool:
+        """Whether the system reads and writes an object memory."""
+        return self.system == "proposed"
+
+
+@dataclass
+class TaskRecord:
+    """What the pipeline decided and measured in one task (no simulator truth).
+
+    Attributes
+    ----------
+    task : int
+        Index of the task in its sequence.
+    system, robot : str
+        The system and the robot (worker) that ran it.
+    success : bool
+        Every step of the execution worked (the judge has the last word).
+    reason : str
+        Why not ("" on success).
+    planned, actions : list of str
+        Action kinds of the plans, and those carried out completely.
+    handoff, active_perception : bool
+        Whether the task used each primitive.
+    recognized_id : str or None
+        The memory id recognition answered (None: novel, or no memory).
+    recognition_distance : float or None
+        Its cosine distance (the nearest one when novel).
+    registered : bool or None
+        The stored model was registered (None when nothing was recognised).
+    rejection : str
+        Why the registration was rejected.
+    reused : bool
+        The task ran on a stored model.
+    memory_id : str or None
+        The record written after the task (new or updated).
+    memory_author : str or None
+        The robot that first stored the recognised object (from its record's name).
+    volume_first_m3, volume_used_m3, volume_final_m3 : float or None
+        Conservative volume of the first view's model, of the model the task
+        planned with (the registered one when reused), and at the end.
+    uncertainty_ratio : float or None
+        ``volume_used_m3 / volume_first_m3`` when a stored model was registered.
+    frames, tracked_frames, track_failures : int
+        Frames captured, frames tracked while held, and those that failed.
+    lost : str
+        Why tracking lost the object ("" if never).
+    T_world_obj_final : list or None
+        The estimate's last pose ``(4, 4)`` (for the evaluation's alignment).
+    times : dict of str to float
+        Wall seconds: ``perception``, ``recognition``, ``registration``,
+        ``planning``, ``execution`` (robot motion, physics and rendering),
+        ``tracking`` (masks, tracking and fusion), ``memory``.
+    """
+
+    task: int
+    system: str
+    robot: str = "robot-0"
+    success: bool = False
+    reason: str = ""
+    planned: list[str] = field(default_factory=list)
+    actions: list[str] = field(default_factory=list)
+    handoff: bool = False
+    active_perception: bool = False
+    recognized_id: str | None = None
+    recognition_distance: float | None = None
+    registered: bool | None = None
+    rejection: str = ""
+    reused: bool = False
+    memory_id: str | None = None
+    memory_author: str | None = None
+    volume_first_m3: float | None = None
+    volume_used_m3: float | None = None
+    volume_final_m3: float | None = None
+    uncertainty_ratio: float | None = None
+    frames: int = 0
+    tracked_frames: int = 0
+    track_failures: int = 0
+    lost: str = ""
+    T_world_obj_final: list | None = None
+    times: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """JSON-friendly form."""
+        return asdict(self)
+
+
+class _Failure(Exception):
+    pass
+
+
+class _Timer:
+    def __init__(self, times: dict[str, float]) -> None:
+        self.times = times
+
+    def __call__(self, key: str):
+        timer = self
+
+        class _T:
+            def __enter__(self):
+                self.t0 = time.perf_counter()
+
+            def __exit__(self, *exc):
+                timer.times[key] = timer.times.get(key, 0.0) + time.perf_counter() - self.t0
+
+        return _T()
+
+
+class LifelongPipeline:
+    """Runs constrained placement tasks with one system, one robot and (proposed) one memory.
+
+    Parameters
+    ----------
+    robot : Robot
+        Any back end of the robot interface (its ``model``, ``cell`` and camera).
+    config : PipelineConfig, optional
+    memory : ObjectMemory, optional
+        Required by the proposed system, refused by the others (they treat every
+        object as new and must not touch a memory). Open it with
+        ``descriptor=pipeline.descriptor`` and ``feature_dim`` (see
+        :meth:`open_memory`).
+    planner : ManipulationPlanner, optional
+        Built from the robot (its roadmaps cached by the motion planner) if not given.
+    name : str
+        This robot's name, written into the records it stores (several robots
+        may share one memory).
+    progress : callable, optional
+        ``progress(stage, frames)`` (see :data:`ProgressCallback`).
+
+    Raises
+    ------
+    ValueError
+        If the proposed system has no memory, or another system is given one.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        config: PipelineConfig | None = None,
+        memory: ObjectMemory | None = None,
+        planner: ManipulationPlanner | None = None,
+        name: str = "robot-0",
+        progress: ProgressCallback | None = None,
+    ) -> None:
+        self.config = config or PipelineConfig()
+        if self.config.uses_memory and memory is None:
+            raise ValueError("the proposed system needs an object memory (memory=...)")
+        if not self.config.uses_memory and memory is not None:
+            raise ValueError(
+                f"the {self.config.system} system treats every object as new: it takes no memory"
+            )
+        self.robot = robot
+        self.memory = memory
+        self.name = str(name)
+        self.progress = progress
+        self.rng = np.random.default_rng(self.config.seed)
+        self.planner = planner or ManipulationPlanner(robot.model, robot.cell, robot.camera)
+        self._recognizer_args = {"delta": self.config.delta, "k": self.config.k}
+        self._template = Recognizer(**self._recognizer_args) if self.config.uses_memory else None
+
+    # ------------------------------------------------------------ memory
+    @staticmethod
+    def open_memory(root, create: bool = True, delta: float | None = None) -> ObjectMemory:
+        """Open (or create) a memory for the proposed system's descriptor.
+
+        Raises ``ObjectMemoryError`` (a ``ValueError``) for a memory of another
+        descriptor or schema, ``FileNotFoundError`` for a missing one with
+        ``create`` False.
+        """
+        rec = Recognizer(delta=delta)
+        return ObjectMemory(
+            root, create=create, descriptor=rec.descriptor, feature_dim=rec.extractor.dim
+        )
+
+    @property
+    def descriptor(self) -> str | None:
+        """The recognition descriptor's name (None for systems without memory)."""
+        return None if self._template is None else self._template.descriptor
+
+    # ------------------------------------------------------------- tasks
+    def _progress(self, stage: str, frames: int = 0) -> None:
+        if self.progress is not None:
+            self.progress(stage, frames)
+
+    def run_sequence(
+        self,
+        tasks: Iterable[int],
+        before_task: Callable[[int], None] | None = None,
+        after_task: Callable[[int, TaskRecord], None] | None = None,
+    ) -> list[TaskRecord]:
+        """Run tasks in order with one memory.
+
+        Parameters
+        ----------
+        tasks : iterable of int
+            Task indices (the sequence's positions).
+        before_task : callable, optional
+            ``before_task(index)``: sets the task up (in simulation, puts the
+            object on the table); the pipeline then only looks.
+        after_task : callable, optional
+            ``after_task(index, record)`` once a task ends (e.g. to judge and
+            write it out).
+
+        Returns
+        -------
+        list of TaskRecord
+        """
+        records = []
+        for index in tasks:
+            if before_task is not None:
+                before_task(index)
+            record = self.run_task(index)
+            if after_task is not None:
+                after_task(index, record)
+            records.append(record)
+        return records
+
+    def run_task(self, index: int) -> TaskRecord:
+        """Run one task on the object now on the table.
+
+        Returns
+        -------
+        TaskRecord
+            Never raises for a task that cannot be done (no object in view, no
+            plan, a failed grasp, a lost object): ``success`` is False with the
+            reason. Wrong arguments and bugs still raise.
+        """
+        record = TaskRecord(task=int(index), system=self.config.system, robot=self.name)
+        timer = _Timer(record.times)
+        try:
+            self._run(record, timer)
+        except _Failure as failure:
+            record.success = False
+            record.reason = str(failure)
+        logger.info(
+            "task %d (%s): %s%s",
+            index,
+            self.config.system,
+            "done" if record.success else "failed",
+            "" if record.success else f": {record.reason}",
+        )
+        return record
+
+    # ---------------------------------------------------------- internals
+    def _perceive(self, timer: _Timer) -> tuple[RGBDFrame, np.ndarray, object, np.ndarray]:
+        robot, model = self.robot, self.robot.model
+        with timer("perception"):
+            frame = robot.capture()
+            state = robot.joint_states()
+            robot_mask = model.pixel_mask(frame.camera, state, frame.depth)
+            try:
+                table = find_table(frame, self.rng, exclude=robot_mask)
+                mask = segment_object(
+                    frame, table, exclude=robot_mask, workspace=robot.cell.layout.workspace()
+                )
+            except ValueError as err:
+                raise _Failure(f"perception: {err}") from None
+        return frame, mask, table, robot_mask
+
+    def _new_estimator(self) -> ObjectEstimator:
+        cfg = self.config
+        if cfg.system == "baseline":
+            return OccupancyEstimator(self.rng)
+        return TSDFEstimator(self.rng, cfg.tsdf, cfg.tracker)
+
+    def _run(self, record: TaskRecord, timer: _Timer) -> None:
+        cfg = self.config
+        self._progress("perceive")
+        frame, mask, table, robot_mask = self._perceive(timer)
+        estimator = self._new_estimator()
+        with timer("perception"):
+            try:
+                estimator.initialize(frame, mask, table)
+            except ValueError as err:
+                raise _Failure(f"first model: {err}") from None
+            # The shadow of the first view cannot reach into the cell's solid boxes.
+            estimator.exclude_space(self._excluded_boxes())
+            first = estimator.estimate()
+        record.volume_first_m3 = record.volume_used_m3 = float(first.volume)
+
+        features: list[np.ndarray] = []
+        recognizer = None
+        if cfg.uses_memory:
+            self._progress("recognise")
+            with timer("recognition"):
+                recognizer = Recognizer.from_memory(self.memory, **self._recognizer_args)
+                features.append(self._features(recognizer, frame.rgb, mask, frame.depth, frame))
+                result = recognizer.query_features(features[0])
+            record.recognition_distance = (
+                float(result.distance) if np.isfinite(result.distance) else None
+            )
+            if not result.is_novel:
+                record.recognized_id = str(result.object_id)
+                record.memory_author = self._author(record.recognized_id)
+                self._progress("register")
+                with timer("registration"):
+                    reused = self._register(record, frame, mask, table)
+                if reused is not None:
+                    estimator = reused
+                    record.reused = True
+                    record.volume_used_m3 = float(estimator.estimate().volume)
+                    record.uncertainty_ratio = record.volume_used_m3 / record.volume_first_m3
+
+        views: list[tuple[np.ndarray, float]] = []
+        try:
+            self._plan_and_execute(record, timer, estimator, views)
+        finally:
+            try:
+                final = estimator.estimate()
+                record.volume_final_m3 = float(final.volume)
+                record.T_world_obj_final = final.T_world_obj.tolist()
+            except (RuntimeError, ValueError):
+                pass
+            if cfg.uses_memory and recognizer is not None:
+                self._progress("remember", record.frames)
+                with timer("memory"):
+                    self._remember(record, estimator, recognizer, features, views)
+
+    def _excluded_boxes(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Where an object on the table cannot be: ``(T_world_box (4, 4), half_extents (3,))``.
+
+        The static cell's boxes (bin walls, torso, camera mast), and four slabs
+        around the objects' area of the layout (grown by ``config.area_margin``),
+        where task objects stand by the cell's configuration (the segmentation
+        only looks there).
+        """
+        boxes = [(b.T_world_box, b.half_extents) for b in self.robot.cell.boxes]
+        lo, hi = self.robot.cell.layout.workspace()
+        lo, hi, far = lo[:2] - self.config.area_margin, hi[:2] + self.config.area_margin, 10.0
+        for axis in (0, 1):
+            for side, edge in ((-1, lo[axis]), (1, hi[axis])):
+                T = np.eye(4)
+                T[axis, 3] = edge + side * far
+                half = np.full(3, far)
+                boxes.append((T, half))
+        return boxes
+
+    def _author(self, object_id: str) -> str | None:
+        try:
+            name = self.memory.info(object_id).get("name")
+        except (KeyError, ValueError):
+            return None
+        return str(name).split(" ")[0] if name else None
+
+    def _register(self, record: TaskRecord, frame, mask, table) -> TSDFEstimator | None:
+        """Register the recognised object's stored model; None when rejected."""
+        cfg = self.config
+        try:
+            volume = self.memory.load_model(record.recognized_id)
+        except (KeyError, ValueError, OSError) as err:
+            record.registered = False
+            record.rejection = f"stored model unreadable: {err}"
+            return None
+        result = ParticleFilter(cfg.registration).estimate(volume, frame, mask, table, self.rng)
+        record.registered = bool(result.accepted)
+        if not result.accepted:
+            record.rejection = result.reason
+            logger.info("registration of %s rejected: %s", record.recognized_id, result.reason)
+            return None
+        T_cam_obj = frame.camera.T_cam_world @ result.T_world_obj
+        depth = np.ascontiguousarray(frame.depth, dtype=np.float32)
+        lo, hi = volume.bounds
+        obj_px = pixels_in_box(depth, frame.camera, T_cam_obj, lo, hi) & mask
+        volume.integrate(depth, frame.camera, T_cam_obj, mask=obj_px, rgb=frame.rgb)
+        return TSDFEstimator.from_model(volume, result.T_world_obj, self.rng, cfg.tracker)
+
+    def _plan_and_execute(self, record, timer, estimator: ObjectEstimator, views) -> None:
+        robot, model, cfg = self.robot, self.robot.model, self.config
+        holder: list[str | None] = [None]
+        lost: list[str] = [""]
+
+        def on_hold(arm: str, holding: bool) -> None:
+            if holding:
+                holder[0] = arm
+                estimator.grasped(model.tool_pose(arm, robot.joint_states().joints[arm]))
+            elif holder[0] == arm:
+                holder[0] = None
+
+        def on_frame(frame: RGBDFrame, state) -> bool:
+            record.frames += 1
+            arm = holder[0]
+            if arm is None or lost[0]:
+                return True
+            t0 = time.perf_counter()
+            robot_mask = model.pixel_mask(frame.camera, state, frame.depth)
+            ee = model.tool_pose(arm, state.joints[arm])
+            result = estimator.update(frame, ee, robot_mask)
+            record.tracked_frames += 1
+            if not result.ok:
+                record.track_failures += 1
+            if result.lost:
+                lost[0] = result.reason or "tracking lost the object"
+            elif result.ok and cfg.uses_memory:
+                self._keep_view(frame, estimator, robot_mask, views)
+            record.times["tracking"] = record.times.get("tracking", 0.0) + (
+                time.perf_counter() - t0
+            )
+            if self.progress is not None and record.frames % 10 == 0:
+                self._progress(record.actions[-1] if record.actions else "pick", record.frames)
+            return True
+
+        def run(plan: TaskPlan) -> None:
+            record.planned.extend(plan.kinds)
+            record.handoff |= "handoff" in plan.kinds
+            record.active_perception |= "active_perception" in plan.kinds
+            self._progress(plan.kinds[0] if plan.kinds else "execute", record.frames)
+            t0 = time.perf_counter()
+            tracking_before = record.times.get("tracking", 0.0)
+            result = execute_plan(robot, plan, on_frame, cfg.fps, on_hold)
+            spent = time.perf_counter() - t0 - (record.times.get("tracking", 0.0) - tracking_before)
+            record.times["execution"] = record.times.get("execution", 0.0) + spent
+            record.actions.extend(result.done)
+            if not result.success:
+                raise _Failure(f"execution: {result.reason}")
+            if lost[0]:
+                record.lost = lost[0]
+
+        self._progress("plan", record.frames)
+        with timer("planning"):
+            plan = self.planner.plan(estimator.estimate(), robot.joint_states())
+        if not plan.success:
+            record.planned.extend(plan.kinds)
+            raise _Failure(f"planning: {plan.reason}")
+        run(plan)
+        if plan.replan_after:
+            arm = holder[0]
+            if arm is None:
+                raise _Failure("after active perception no tool holds the object")
+            if lost[0]:
+                raise _Failure(f"after active perception: {lost[0]}")
+            self._progress("plan", record.frames)
+            with timer("planning"):
+                est: ObjectEstimate = estimator.estimate()
+                state = robot.joint_states()
+                T_obj_tool = invert_transform(est.T_world_obj) @ model.tool_pose(
+                    arm, state.joints[arm]
+                )
+                rest = self.planner.plan_held(est, arm, T_obj_tool, state)
+            if not rest.success:
+                record.planned.extend(rest.kinds)
+                raise _Failure(f"planning after active perception: {rest.reason}")
+            run(rest)
+        record.success = True
+
+    # ------------------------------------------------------------ features
+    def _features(self, recognizer: Recognizer, rgb, mask, depth, frame) -> np.ndarray:
+        """The 8 rotations' features ``(8, D)`` of one object view."""
+        try:
+            crop = crop_object(rgb, mask, size=recognizer.crop_size)
+            scale = crop_scale(mask, depth, frame.camera.fx, size=recognizer.crop_size)
+            views = rotations(crop, 8)
+            return recognizer.features_of(views, np.full(len(views), scale))
+        except ValueError as err:
+            raise _Failure(f"recognition: {err}") from None
+
+    def _keep_view(self, frame: RGBDFrame, estimator, robot_mask, views) -> None:
+        """Keep an in-hand view (crop and scale) for the task's features if little is occluded."""
+        if not isinstance(estimator, TSDFEstimator) or estimator.volume is None:
+            return
+        camera = frame.camera
+        depth = np.ascontiguousarray(frame.depth, dtype=np.float32)
+        lo, hi = estimator.volume.bounds
+        box = pixels_in_box(depth, camera, camera.T_cam_world @ estimator.T_world_obj, lo, hi)
+        n_box = int(np.count_nonzero(box))
+        if n_box < MIN_OBJECT_PIXELS:
+            return
+        obj = box & ~robot_mask
+        if 1.0 - np.count_nonzero(obj) / n_box > self.config.max_occlusion:
+            return
+        size = self._template.crop_size
+        try:
+            crop = crop_object(frame.rgb, obj, size=size)
+            scale = crop_scale(obj, depth, camera.fx, size=size)
+        except ValueError:
+            return
+        views.append((crop, scale))
+
+    def _remember(self, record, estimator, recognizer, features, views) -> None:
+        """Store the model, the task's features and re-clustered centres."""
+        if not isinstance(estimator, TSDFEstimator) or estimator.volume is None or not features:
+            return
+        cfg = self.config
+        if views and cfg.feature_views:
+            pick = np.linspace(0, len(views) - 1, min(cfg.feature_views, len(views))).round()
+            chosen = [views[int(i)] for i in np.unique(pick)]
+            crops = np.stack([c for c, _ in chosen])
+            scales = np.array([s for _, s in chosen])
+            features.append(recognizer.features_of(crops, scales))
+        new = np.concatenate(features).astype(np.float32)
+        memory = self.memory
+        if record.reused and record.recognized_id is not None:
+            try:
+                old = memory.load_features(record.recognized_id)
+            except (KeyError, ValueError, OSError) as err:
+                logger.warning(
+                    "cannot read %s's features (%s): stored as new", record.recognized_id, err
+                )
+            else:
+                all_features = np.concatenate([old, new])
+                centers = self._centers(all_features)
+                memory.update(record.recognized_id, estimator.volume, all_features, centers)
+                record.memory_id = record.recognized_id
+                return
+        centers = self._centers(new)
+        record.memory_id = memory.add(
+            estimator.volume, new, centers, name=f"{self.name} task {record.task}"
+        )
+
+    def _centers(self, features: np.ndarray) -> np.ndarray:
+        of = ObjectFeatures(k=self.config.k, seed=self.config.seed)
+        of.add(features)
+        return of.centers()
