@@ -80,9 +80,6 @@ class PlannerConfig:
         A motion query gives up after checking this many roadmap edges.
     suction_press : float
         How far the cup's lip is driven past the surface at a suction grasp (m).
-    max_hidden : float
-        Largest fraction of the object the picking arm may hide from the camera
-        at the lift (the object is tracked from there on).
     lift_step, max_lift : float
         A lift whose end is in collision (U next to the bin's walls) goes this
         much higher, up to ``max_lift``.
@@ -90,6 +87,9 @@ class PlannerConfig:
         A placement shifted off the region's centre (see
         :meth:`ManipulationPlanner._variants`) keeps at least this much more
         room to the walls than the centred placement's margin (m).
+    handoff_drop : float
+        A placement after a handoff releases the object this much higher than
+        others (the object may have slipped a little in the taker's fingers; m).
     """
 
     pregrasp: float = 0.10
@@ -103,10 +103,10 @@ class PlannerConfig:
     turn_steps: int = 8
     max_edges: int = 400
     suction_press: float = 0.0
-    max_hidden: float = 0.5
     lift_step: float = 0.05
     max_lift: float = 0.30
-    shift_keep: float = 0.01
+    shift_keep: float = 0.015
+    handoff_drop: float = 0.01
 
 
 @dataclass
@@ -122,6 +122,12 @@ class _Pick:
     #: and of the straight lift (after ``q_grasp``, ending at ``q_lift``).
     descend: np.ndarray | None = None
     lift: np.ndarray | None = None
+
+
+def _raised(pl: Placement, dz: float) -> Placement:
+    T = pl.T_world_obj.copy()
+    T[2, 3] += dz
+    return Placement(pl.index, pl.R_region_box, T, pl.clearance)
 
 
 def _translate(T: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -215,16 +221,6 @@ class ManipulationPlanner:
         pts = est.shell @ T_tool_obj[:3, :3].T + T_tool_obj[:3, 3]
         return AttachedObject(arm, pts)
 
-    def _hides(self, arm: str, q: np.ndarray, points_world: np.ndarray) -> bool:
-        """Whether the arm at ``q`` (the other at home) hides most of the points from the camera.
-
-        The object must stay in view while it is tracked and fused.
-        """
-        joints = dict(self.home)
-        joints[arm] = np.asarray(q, dtype=np.float64)
-        state = RobotState(joints)
-        return self.model.hidden_fraction(self.camera, state, points_world) > self.config.max_hidden
-
     def _gripper_clear_of_table(self, T_world_tool: np.ndarray) -> bool:
         for lo, hi in gripper_boxes(self.model.specs[self.gripper_arm].tool, 0.08):
             corners = np.array(
@@ -282,9 +278,11 @@ class ManipulationPlanner:
             for s in suction_points(est, tool_spec)[: cfg.max_suction * (1 if keep is None else 4)]:
                 for k in range(cfg.suction_yaws):
                     T_obj_tool = s.T_obj_tool(2 * np.pi * k / cfg.suction_yaws)
-                    # The cup presses into the surface a little, as a bellows cup does.
-                    T_obj_tool[:3, 3] += cfg.suction_press * T_obj_tool[:3, 2]
-                    T = est.T_world_obj @ T_obj_tool
+                    # The descent aims a little past the surface, as a bellows cup
+                    # presses (it stops at contact); the hold is the cup on the surface.
+                    T_press = T_obj_tool.copy()
+                    T_press[:3, 3] += cfg.suction_press * T_obj_tool[:3, 2]
+                    T = est.T_world_obj @ T_press
                     if tool_spec.orientation_feasible(T) and (
                         keep is None or keep(T_obj_tool) is not None
                     ):
@@ -694,6 +692,8 @@ class ManipulationPlanner:
         giver, taker = p.arm, self.gripper_arm
         centre = np.asarray(self.cell.layout.handoff_center, dtype=np.float64)
         T_tool_obj = invert_transform(p.T_obj_tool)
+        # Released higher: how the object sits in the taker's fingers is less sure.
+        fits = [_raised(pl, cfg.handoff_drop) for pl in fits]
         for yaw in np.linspace(0, 2 * np.pi, 4, endpoint=False):
             T_give = p.T_world_tool.copy()
             T_give[:3, :3] = rotation_about_axis(_Z, yaw) @ T_give[:3, :3]
@@ -750,7 +750,17 @@ class ManipulationPlanner:
                     if approach is None or up is None:
                         continue
                     q_up = up[-1]
-                    give_back = self._path(giver, q_up, self.home[giver], other_q=q_take)
+                    # The giver backs off clear of the taker and of the object it now holds.
+                    if not self._line_free(giver, np.vstack([q_give[None], up]), other_q=q_take):
+                        self._no("giver's retreat from the handoff in collision")
+                        continue
+                    give_back = self._path(
+                        giver,
+                        q_up,
+                        self.home[giver],
+                        other_q=q_take,
+                        obstacles=est_h.world_shell(),
+                    )
                     if give_back is None:
                         continue
                     att_t = self._attached(taker, est_h, T_take)
