@@ -323,8 +323,6 @@ class ManipulationPlanner:
             q_lift = up[-1]
         if not self._line_free(arm, np.vstack([q_grasp[None], up])):
             return self._no(f"{tool} lift path in collision")
-        if self._hides(arm, q_lift, est.world_shell() + height * _Z):
-            return self._no(f"the {arm} arm would hide the object from the camera at the lift")
         return _Pick(arm, tool, T_obj_tool, T, q_pre, q_grasp, q_lift, descend, up)
 
     def _line(
