@@ -46,7 +46,7 @@ from .geometry.frame import RGBDFrame
 from .geometry.se3 import invert_transform
 from .memory import ObjectMemory
 from .perception import find_table, segment_object
-from .planning import ManipulationPlanner, ObjectEstimate, TaskPlan, execute_plan
+from .planning import ManipulationPlanner, ObjectEstimate, PlannerConfig, TaskPlan, execute_plan
 from .pose import ParticleFilter, ParticleFilterConfig, TrackerConfig, pixels_in_box
 from .recognition import MIN_OBJECT_PIXELS, ObjectFeatures, Recognizer
 from .recognition.crop import crop_object, crop_scale, rotations
@@ -82,6 +82,12 @@ class PipelineConfig:
         The particle filter that registers a stored model.
     tracker : TrackerConfig
         In-hand tracking of a TSDF model.
+    planner : PlannerConfig
+        The decision and motion parameters; a suction descent aims 8 mm past the
+        estimated surface (a guarded move that stops at contact), since an
+        estimate's surface lies a few millimetres off the true one; active
+        perception turns the object with its centre 6 cm below the handoff
+        centre, nearer the camera's axis, so that it stays in view.
     k : int
         Cluster centres per remembered object (paper: 64).
     delta : float or None
@@ -103,6 +109,7 @@ class PipelineConfig:
     tsdf: TSDFConfig = TSDFConfig()
     registration: ParticleFilterConfig = ParticleFilterConfig()
     tracker: TrackerConfig = TrackerConfig()
+    planner: PlannerConfig = PlannerConfig(suction_press=0.008, view_height=-0.06)
     k: int = 64
     delta: float | None = None
     feature_views: int = 8
@@ -276,7 +283,9 @@ class LifelongPipeline:
         self.name = str(name)
         self.progress = progress
         self.rng = np.random.default_rng(self.config.seed)
-        self.planner = planner or ManipulationPlanner(robot.model, robot.cell, robot.camera)
+        self.planner = planner or ManipulationPlanner(
+            robot.model, robot.cell, robot.camera, config=self.config.planner
+        )
         self._recognizer_args = {"delta": self.config.delta, "k": self.config.k}
         self._template = Recognizer(**self._recognizer_args) if self.config.uses_memory else None
 
@@ -501,7 +510,7 @@ class LifelongPipeline:
         def on_frame(frame: RGBDFrame, state) -> bool:
             record.frames += 1
             arm = holder[0]
-            if arm is None or lost[0]:
+            if arm is None:
                 return True
             t0 = time.perf_counter()
             robot_mask = model.pixel_mask(frame.camera, state, frame.depth)
@@ -511,7 +520,8 @@ class LifelongPipeline:
             if not result.ok:
                 record.track_failures += 1
             if result.lost:
-                lost[0] = result.reason or "tracking lost the object"
+                # The pose follows the hand from here on; nothing more is fused.
+                lost[0] = lost[0] or result.reason or "tracking lost the object"
             elif result.ok and cfg.uses_memory:
                 self._keep_view(frame, estimator, robot_mask, views)
             record.times["tracking"] = record.times.get("tracking", 0.0) + (
@@ -548,8 +558,6 @@ class LifelongPipeline:
             arm = holder[0]
             if arm is None:
                 raise _Failure("after active perception no tool holds the object")
-            if lost[0]:
-                raise _Failure(f"after active perception: {lost[0]}")
             self._progress("plan", record.frames)
             with timer("planning"):
                 est: ObjectEstimate = estimator.estimate()

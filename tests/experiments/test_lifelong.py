@@ -1,0 +1,288 @@
+"""The lifelong pipeline and ``lifelong-manip run``: figures, records, resume, bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lifelong_manip.experiments.lifelong import (
+    ExperimentOptions,
+    OutputExistsError,
+    _recognition_outcome,
+    load_objects,
+    read_records,
+    run_experiment,
+    sequence_tasks,
+    summarize,
+)
+from lifelong_manip.memory import ObjectMemory
+from lifelong_manip.pipeline import LifelongPipeline, PipelineConfig
+
+
+# ----------------------------------------------------------------- fast units
+def test_sequence_in_a_given_order_and_unknown_names():
+    assets = load_objects(None)
+    order = ["sugar_box", "cracker_box", "sugar_box"]
+    tasks = sequence_tasks("short", 3, assets, order=order)
+    assert [t.object_name for t in tasks] == order
+    assert [t.index for t in tasks] == [0, 1, 2]
+    again = sequence_tasks("short", 3, assets, order=order)
+    assert [t.to_dict() for t in tasks] == [t.to_dict() for t in again]
+    short = sequence_tasks("short", 0, assets)
+    assert len(short) == 12 and {t.object_name for t in short} == set(assets)
+    assert len(sequence_tasks("paper", 0, assets)) == 55
+    with pytest.raises(ValueError, match="unknown object.*teapot"):
+        sequence_tasks("short", 0, assets, order=["teapot"])
+
+
+def test_recognition_outcomes():
+    labels = {"obj-1": {"object": "sugar_box"}, "obj-2": {"object": "cracker_box"}}
+    assert _recognition_outcome("obj-1", "sugar_box", {"sugar_box"}, labels) == "tp"
+    assert _recognition_outcome("obj-2", "sugar_box", {"sugar_box"}, labels) == "fp"
+    assert _recognition_outcome(None, "sugar_box", {"sugar_box"}, labels) == "fn"
+    assert _recognition_outcome(None, "mustard_bottle", {"sugar_box"}, labels) == "tn"
+
+
+def _row(system, task, **kw):
+    row = {
+        "system": system,
+        "task": task,
+        "object": "sugar_box",
+        "success": True,
+        "reason": "",
+        "actions": ["pick", "place"],
+        "handoff": False,
+        "active_perception": False,
+        "recognition": None,
+        "registered": None,
+        "reused": False,
+        "uncertainty_ratio": None,
+    }
+    row.update(kw)
+    return row
+
+
+def test_summarize_counts_what_the_records_say():
+    rows = [
+        _row("proposed", 0, recognition="tn"),
+        _row("proposed", 1, recognition="tp", registered=True, reused=True, uncertainty_ratio=0.5),
+        _row("proposed", 2, recognition="fp", registered=False, success=False, handoff=True),
+        _row("proposed", 3, recognition="fp", registered=True, reused=True, uncertainty_ratio=0.9),
+        _row("baseline", 0, active_perception=True),
+        _row("baseline", 1, success=False),
+    ]
+    out = summarize(rows, ("proposed", "baseline"))
+    p, b = out["proposed"], out["baseline"]
+    assert (p["tasks"], p["success"], p["handoff"], p["active_perception"]) == (4, 3, 1, 0)
+    assert p["recognition"] == {"tp": 1, "fn": 0, "fp": 2, "tn": 1}
+    assert p["rejected"] == {"total": 1, "false_recognitions": 1}
+    assert p["fp_executed"] == 1
+    assert p["uncertainty_ratio_mean"] == pytest.approx(0.7)
+    assert p["uncertainty_ratio_min"] == pytest.approx(0.5)
+    assert (b["tasks"], b["success"], b["active_perception"]) == (2, 1, 1)
+    assert "recognition" not in b
+
+
+def test_records_with_a_line_cut_by_a_crash(tmp_path):
+    path = tmp_path / "tasks.jsonl"
+    path.write_text('{"task": 0}\n{"task": 1}\n{"task": 2, "sys')
+    assert [r["task"] for r in read_records(path)] == [0, 1]
+    path.write_text('{"task": 0}\nnot json\n{"task": 2}\n')
+    with pytest.raises(ValueError, match="line 2"):
+        read_records(path)
+    assert read_records(tmp_path / "missing.jsonl") == []
+
+
+def test_bad_input_gets_clear_errors(tmp_path):
+    empty = tmp_path / "objects"
+    (empty / "thing").mkdir(parents=True)
+    (empty / "thing" / "notes.txt").write_text("no mesh here")
+    with pytest.raises(ValueError, match="no usable object mesh"):
+        load_objects(empty)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "something.txt").write_text("keep me")
+    options = ExperimentOptions(out=out, memory=tmp_path / "mem")
+    with pytest.raises(OutputExistsError, match="--resume.*--overwrite"):
+        run_experiment(options)
+    assert (out / "something.txt").read_text() == "keep me"
+    with pytest.raises(OutputExistsError, match="not an output folder"):
+        run_experiment(ExperimentOptions(out=out, memory=tmp_path / "mem", overwrite=True))
+    assert (out / "something.txt").exists()
+    not_memory = tmp_path / "not-memory"
+    not_memory.mkdir()
+    (not_memory / "photo.jpg").write_bytes(b"\xff\xd8")
+    with pytest.raises(ValueError, match="not an object memory"):
+        run_experiment(ExperimentOptions(out=tmp_path / "out2", memory=not_memory, max_tasks=1))
+    assert (not_memory / "photo.jpg").exists()
+    with pytest.raises(ValueError, match="resume and overwrite"):
+        ExperimentOptions(out=out, memory=tmp_path / "m", resume=True, overwrite=True)
+    with pytest.raises(ValueError, match="systems"):
+        ExperimentOptions(out=out, memory=tmp_path / "m", systems=("oracle",))
+
+
+def test_only_the_proposed_system_takes_a_memory(tmp_path):
+    with pytest.raises(ValueError, match="needs an object memory"):
+        LifelongPipeline(None, PipelineConfig(system="proposed"))
+    memory = ObjectMemory(tmp_path / "mem")
+    for system in ("no_reuse", "baseline"):
+        with pytest.raises(ValueError, match="takes no memory"):
+            LifelongPipeline(None, PipelineConfig(system=system), memory=memory)
+    memory.close()
+    with pytest.raises(ValueError, match="system must be one of"):
+        PipelineConfig(system="oracle")
+
+
+# ---------------------------------------------------------------- end to end
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "lifelong_manip.cli", "run", *args]
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    """One short run, killed with Ctrl-C after its first task and resumed."""
+    root = tmp_path_factory.mktemp("lifelong")
+    common = [
+        "--sequence",
+        "cracker_box,cracker_box",
+        "--fast",
+        "--fps",
+        "5",
+        "--jobs",
+        "1",
+        "--seed",
+        "1",
+        "--systems",
+        "proposed,baseline",
+        "--memory",
+        str(root / "mem"),
+        "--out",
+        str(root / "out"),
+        "--quiet",
+    ]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        _cli(*common), stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env
+    )
+    records = root / "out" / "tasks.jsonl"
+    deadline = time.monotonic() + 600
+    while time.monotonic() < deadline and proc.poll() is None:
+        if records.exists() and read_records(records):
+            break
+        time.sleep(0.2)
+    killed = proc.poll() is None
+    if killed:
+        proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    first = read_records(records)
+    resumed = subprocess.run(
+        _cli(*common, "--resume"), capture_output=True, text=True, env=env, timeout=900
+    )
+    return {
+        "root": root,
+        "killed": killed,
+        "kill_rc": proc.returncode,
+        "kill_err": err,
+        "first": first,
+        "resumed": resumed,
+    }
+
+
+@pytest.mark.slow
+def test_ctrl_c_keeps_finished_tasks_and_resume_completes_them(run_dir):
+    assert run_dir["killed"], "the run finished before it could be interrupted"
+    assert run_dir["kill_rc"] == 130
+    assert "--resume" in run_dir["kill_err"]
+    assert len(run_dir["first"]) >= 1
+    resumed = run_dir["resumed"]
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    records = read_records(run_dir["root"] / "out" / "tasks.jsonl")
+    keys = [(r["system"], r["task"]) for r in records]
+    assert sorted(keys) == sorted(
+        {("proposed", 0), ("proposed", 1), ("baseline", 0), ("baseline", 1)}
+    ), keys
+    assert len(keys) == len(set(keys)), "a finished task was run again"
+    assert records[0] == run_dir["first"][0]
+    assert "Table I" in resumed.stdout
+
+
+@pytest.mark.slow
+def test_the_repeated_object_is_recognised_and_registered(run_dir):
+    out = run_dir["root"] / "out"
+    rows = {(r["system"], r["task"]): r for r in read_records(out / "tasks.jsonl")}
+    first, second = rows[("proposed", 0)], rows[("proposed", 1)]
+    assert first["recognition"] == "tn" and first["memory_id"]
+    assert second["recognition"] == "tp"
+    assert second["recognized_id"] == first["memory_id"]
+    assert second["registered"] is True and second["reused"] is True
+    assert 0 < second["uncertainty_ratio"] <= 1.0
+    assert len(second["planned"]) <= len(first["planned"])
+    for row in rows.values():
+        assert {"system", "task", "object", "success", "actions", "reason"} <= set(row)
+        assert row["object"] == "cracker_box"
+    assert rows[("baseline", 1)]["recognition"] is None
+
+
+@pytest.mark.slow
+def test_the_output_folder_holds_parsable_results(run_dir):
+    out = run_dir["root"] / "out"
+    results = json.loads((out / "results.json").read_text())
+    for system in ("proposed", "baseline"):
+        assert results[system]["tasks"] == 2
+        for key in ("success", "handoff", "active_perception"):
+            assert 0 <= results[system][key] <= 2
+    assert "no_reuse" not in results
+    p = results["proposed"]
+    assert p["recognition"]["tp"] == 1 and p["recognition"]["tn"] == 1
+    assert p["fp_executed"] == 0
+    assert set(p["rejected"]) == {"total", "false_recognitions"}
+    assert results["wall_s"] > 0
+    for name in ("summary.md", "report.html", "cumulative_success.png", "sequence.json"):
+        assert (out / name).stat().st_size > 0
+    assert "Table I" in (out / "summary.md").read_text()
+    memory = ObjectMemory(run_dir["root"] / "mem", create=False)
+    assert len(memory) == 1 and memory.verify() == []
+    assert memory.info(first_id(out))["task_count"] == 2
+    memory.close()
+
+
+def first_id(out: Path) -> str:
+    return next(r["memory_id"] for r in read_records(out / "tasks.jsonl") if r["task"] == 0)
+
+
+@pytest.mark.slow
+def test_the_baseline_never_touches_the_memory(tmp_path):
+    memory = tmp_path / "never"
+    rc = subprocess.run(
+        _cli(
+            "--sequence",
+            "sugar_box",
+            "--fast",
+            "--fps",
+            "5",
+            "--systems",
+            "baseline",
+            "--memory",
+            str(memory),
+            "--out",
+            str(tmp_path / "out"),
+            "--quiet",
+        ),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert rc.returncode == 0, rc.stderr[-2000:]
+    assert not memory.exists()
+    rows = read_records(tmp_path / "out" / "tasks.jsonl")
+    assert [r["system"] for r in rows] == ["baseline"]
+    assert rows[0]["memory_id"] is None and rows[0]["recognized_id"] is None
+    assert np.isfinite(rows[0]["volume_first_m3"])
