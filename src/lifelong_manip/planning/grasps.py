@@ -52,7 +52,7 @@ class GraspConfig:
     friction: float = 0.5
     clearance: float = 0.006
     min_width: float = 0.01
-    n_samples: int = 300
+    n_samples: int = 600
     n_approaches: int = 12
     pad_offset: float = 0.012
 

@@ -90,12 +90,15 @@ class PlannerConfig:
     handoff_drop : float
         A placement after a handoff releases the object this much higher than
         others (the object may have slipped a little in the taker's fingers; m).
+    release_rises : tuple of float
+        When the last step of a descent into the region is blocked (a finger by
+        the floor), the release is tried this much higher instead (m).
     """
 
     pregrasp: float = 0.10
     lift: float = 0.12
     above: float = 0.10
-    max_grasps: int = 24
+    max_grasps: int = 48
     max_suction: int = 8
     suction_yaws: int = 4
     min_down: float = 0.5
@@ -107,6 +110,7 @@ class PlannerConfig:
     max_lift: float = 0.30
     shift_keep: float = 0.015
     handoff_drop: float = 0.01
+    release_rises: tuple[float, ...] = (0.01, 0.02)
 
 
 @dataclass
@@ -122,6 +126,26 @@ class _Pick:
     #: and of the straight lift (after ``q_grasp``, ending at ``q_lift``).
     descend: np.ndarray | None = None
     lift: np.ndarray | None = None
+
+
+def _diverse(poses: list[tuple[np.ndarray, np.ndarray]], n: int) -> list:
+    """At most ``n`` of the ranked ``(T_obj_tool, T_world_tool)``, varied ones first.
+
+    A pose within 2 cm and 25 degrees of approach of one already taken waits
+    until the distinct ones are in (the same arm pose would fail the same way),
+    each group in rank order.
+    """
+    taken, later = [], []
+    for pose in poses:
+        T = pose[1]
+        like = any(
+            np.linalg.norm(T[:3, 3] - U[:3, 3]) < 0.02 and T[:3, 2] @ U[:3, 2] > 0.9
+            for _, U in taken
+        )
+        (later if like else taken).append(pose)
+        if len(taken) >= n:
+            break
+    return (taken + later)[:n]
 
 
 def _raised(pl: Placement, dz: float) -> Placement:
@@ -272,7 +296,7 @@ class ManipulationPlanner:
                 score += 0.3 * float(T[:2, 2] @ out_xy) / max(float(np.linalg.norm(out_xy)), 1e-9)
                 scored.append((score, g.T_obj_tool, T))
             scored.sort(key=lambda s: -s[0])
-            out = [(a, b) for _, a, b in scored[: cfg.max_grasps]]
+            out = _diverse([(a, b) for _, a, b in scored], cfg.max_grasps)
         else:
             tool_spec: SuctionTool = self.model.specs[self.suction_arm].tool
             for s in suction_points(est, tool_spec)[: cfg.max_suction * (1 if keep is None else 4)]:
@@ -384,9 +408,21 @@ class ManipulationPlanner:
         for k in range(1, steps + 1):
             T_k = _translate(T, above * (1 - k / steps) * _Z)
             q_next = self._ik_close(arm, T_k, q, attached, n_seeds=2)
+            ok = q_next is not None and self.fine.segment_free(arm, q, q_next, attached=attached)
+            if not ok and k == steps:
+                # The last few centimetres blocked (a finger by the floor): release higher.
+                for rise in cfg.release_rises:
+                    if rise >= above / steps:
+                        break
+                    q_next = self._ik_close(arm, _translate(T, rise * _Z), q, attached, n_seeds=2)
+                    ok = q_next is not None and self.fine.segment_free(
+                        arm, q, q_next, attached=attached
+                    )
+                    if ok:
+                        break
             if q_next is None:
                 return self._no(f"no clear straight descent into the region for the {arm} arm")
-            if not self.fine.segment_free(arm, q, q_next, attached=attached):
+            if not ok:
                 why = self.fine.segment_why(arm, q, q_next, attached=attached)
                 return self._no(
                     f"the descent into the region in collision: {why}".split(" (point")[0]
@@ -632,7 +668,9 @@ class ManipulationPlanner:
             return TaskPlan(
                 False, reason="no placement fits the object's estimate after active perception"
             )
-        q_now = np.asarray(state.joints[arm], dtype=np.float64)
+        # Joint positions read after a motion may lie a hair outside the limits.
+        lower, upper = self.model.joint_limits(arm)
+        q_now = np.clip(np.asarray(state.joints[arm], dtype=np.float64), lower, upper)
         T_world_tool = est.T_world_obj @ T_obj_tool
         for pl in self._targets(arm, T_obj_tool, fits):
             place = self._place(est, arm, T_obj_tool, q_now, pl)
@@ -666,16 +704,29 @@ class ManipulationPlanner:
         path = self._path(p.arm, p.q_lift, q_view, attached=attached)
         if path is None:
             return None
+        shell = est.world_shell()
+        T_tool_world = invert_transform(p.T_world_tool)
         for sign in (1.0, -1.0):
             turn, q = [], q_view
-            for k in range(1, cfg.turn_steps + 1):
+            for k in range(0, cfg.turn_steps + 1):
                 a = sign * np.pi * k / cfg.turn_steps
                 Rz = np.eye(4)
                 Rz[:3, :3] = rotation_about_axis(_Z, a)
                 pivot = T_view[:3, 3] - offset
                 T_k = _translate(Rz, pivot - Rz[:3, :3] @ pivot) @ T_view
-                q = self._ik(p.arm, T_k, q)
-                if q is None or self.collision.in_collision(p.arm, q, attached=attached):
+                q_prev, q = q, (q_view if k == 0 else self._ik(p.arm, T_k, q))
+                # The object is tracked all along: the arm must not hide it, and the
+                # turn between waypoints must be free (and on one IK branch).
+                moved = T_k @ T_tool_world
+                if q is None or self._hides(p.arm, q, shell @ moved[:3, :3].T + moved[:3, 3]):
+                    self._no("the arm would hide the object at the active-perception view")
+                    break
+                if k == 0:
+                    continue
+                if np.max(np.abs(q - q_prev)) > 0.8 or not self.collision.segment_free(
+                    p.arm, q_prev, q, attached=attached
+                ):
+                    self._no("the active-perception turn in collision")
                     break
                 turn.append(q)
             if len(turn) == cfg.turn_steps:
