@@ -291,14 +291,14 @@ class LifelongPipeline:
 
     # ------------------------------------------------------------ memory
     @staticmethod
-    def open_memory(root, create: bool = True, delta: float | None = None) -> ObjectMemory:
+    def open_memory(root, create: bool = True) -> ObjectMemory:
         """Open (or create) a memory for the proposed system's descriptor.
 
         Raises ``ObjectMemoryError`` (a ``ValueError``) for a memory of another
         descriptor or schema, ``FileNotFoundError`` for a missing one with
         ``create`` False.
         """
-        rec = Recognizer(delta=delta)
+        rec = Recognizer()
         return ObjectMemory(
             root, create=create, descriptor=rec.descriptor, feature_dim=rec.extractor.dim
         )
@@ -493,7 +493,11 @@ class LifelongPipeline:
         lo, hi = volume.bounds
         obj_px = pixels_in_box(depth, frame.camera, T_cam_obj, lo, hi) & mask
         volume.integrate(depth, frame.camera, T_cam_obj, mask=obj_px, rgb=frame.rgb)
-        return TSDFEstimator.from_model(volume, result.T_world_obj, self.rng, cfg.tracker)
+        estimator = TSDFEstimator.from_model(volume, result.T_world_obj, self.rng, cfg.tracker)
+        # As for a new model: at this pose, nothing of the object lies in the table,
+        # the cell's boxes or outside the objects' area (only unseen voxels change).
+        estimator.exclude_space(self._excluded_boxes())
+        return estimator
 
     def _plan_and_execute(self, record, timer, estimator: ObjectEstimator, views) -> None:
         robot, model, cfg = self.robot, self.robot.model, self.config

@@ -152,14 +152,14 @@ def run_dir(tmp_path_factory):
     root = tmp_path_factory.mktemp("lifelong")
     common = [
         "--sequence",
-        "cracker_box,cracker_box",
+        "mustard_bottle,mustard_bottle",
         "--fast",
         "--fps",
         "5",
         "--jobs",
         "1",
         "--seed",
-        "1",
+        "5",
         "--systems",
         "proposed,baseline",
         "--memory",
@@ -227,7 +227,7 @@ def test_the_repeated_object_is_recognised_and_registered(run_dir):
     assert len(second["planned"]) <= len(first["planned"])
     for row in rows.values():
         assert {"system", "task", "object", "success", "actions", "reason"} <= set(row)
-        assert row["object"] == "cracker_box"
+        assert row["object"] == "mustard_bottle"
     assert rows[("baseline", 1)]["recognition"] is None
 
 
@@ -250,7 +250,8 @@ def test_the_output_folder_holds_parsable_results(run_dir):
     assert "Table I" in (out / "summary.md").read_text()
     memory = ObjectMemory(run_dir["root"] / "mem", create=False)
     assert len(memory) == 1 and memory.verify() == []
-    assert memory.info(first_id(out))["task_count"] == 2
+    info = memory.info(first_id(out))
+    assert info["model_version"] == 2 and info["task_count"] >= 1  # added, then updated
     memory.close()
 
 

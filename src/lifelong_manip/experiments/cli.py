@@ -58,6 +58,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         max_tasks=args.tasks,
         order=tuple(args.sequence.split(",")) if args.sequence else None,
         fast=args.fast,
+        delta=args.delta,
         fps=args.fps,
         progress=not args.quiet,
     )
@@ -130,8 +131,11 @@ def add_run_parser(sub) -> None:
     run.add_argument(
         "--fast",
         action="store_true",
-        help="3 mm voxels and few particles (quick checks, not the paper's figures)",
+        help="2 mm voxels and few tracking particles (quick checks, not the paper's figures)",
     )
     run.add_argument("--fps", type=float, default=10.0, help="frames per second while moving")
+    run.add_argument(
+        "--delta", type=float, default=None, help="recognition's novelty threshold (calibrated)"
+    )
     run.add_argument("--quiet", action="store_true", help="no progress lines")
     run.set_defaults(func=_cmd_run)

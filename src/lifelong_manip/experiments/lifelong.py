@@ -44,7 +44,7 @@ import numpy as np
 
 from ..geometry.chamfer import chamfer_one_sided, chamfer_symmetric
 from ..pipeline import SYSTEMS, LifelongPipeline, PipelineConfig
-from ..pose import ParticleFilterConfig, TrackerConfig
+from ..pose import TrackerConfig
 from ..sim.objects import BUILTIN_OBJECTS, ObjectAsset, builtin_object, load_user_object
 from ..sim.tasks import PAPER_COUNTS, Task, generate_tasks, paper_protocol
 from ..tsdf import TSDFConfig
@@ -110,9 +110,14 @@ class ExperimentOptions:
     order : tuple of str or None
         An explicit sequence of object names instead of the protocol's.
     fast : bool
-        Small voxels and particle counts instead of the paper's (tests only).
+        2 mm voxels, few tracking particles and two in-hand feature views
+        instead of the paper's settings (quick checks and tests).
     fps : float
         Frames per second captured during execution.
+    delta : float or None
+        Novelty threshold of recognition (None: the descriptor's calibrated one).
+    progress : bool
+        Print progress lines on stderr.
     """
 
     out: Path
@@ -130,6 +135,7 @@ class ExperimentOptions:
     order: tuple[str, ...] | None = None
     fast: bool = False
     fps: float = 10.0
+    delta: float | None = None
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -275,12 +281,11 @@ def _labels(memory_root: Path) -> dict[str, dict]:
 
 # ------------------------------------------------------------------------- jobs
 def _configs(system: str, options: ExperimentOptions, seed: int) -> PipelineConfig:
-    cfg = PipelineConfig(system=system, fps=options.fps, seed=seed)
+    cfg = PipelineConfig(system=system, fps=options.fps, seed=seed, delta=options.delta)
     if options.fast:
         cfg = replace(
             cfg,
-            tsdf=TSDFConfig(voxel_size=0.003, truncation_voxels=3.0),
-            registration=ParticleFilterConfig(n_particles=150, n_iterations=8),
+            tsdf=TSDFConfig(voxel_size=0.002, truncation_voxels=3.0),
             tracker=TrackerConfig(n_particles=60),
             feature_views=2,
         )
