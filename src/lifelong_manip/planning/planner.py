@@ -80,6 +80,9 @@ class PlannerConfig:
         A motion query gives up after checking this many roadmap edges.
     suction_press : float
         How far the cup's lip is driven past the surface at a suction grasp (m).
+    max_hidden : float
+        Largest fraction of the object the picking arm may hide from the camera
+        at the lift (the object is tracked from there on).
     lift_step, max_lift : float
         A lift whose end is in collision (U next to the bin's walls) goes this
         much higher, up to ``max_lift``.
@@ -106,6 +109,7 @@ class PlannerConfig:
     turn_steps: int = 8
     max_edges: int = 400
     suction_press: float = 0.0
+    max_hidden: float = 0.5
     lift_step: float = 0.05
     max_lift: float = 0.30
     shift_keep: float = 0.015
@@ -245,6 +249,16 @@ class ManipulationPlanner:
         pts = est.shell @ T_tool_obj[:3, :3].T + T_tool_obj[:3, 3]
         return AttachedObject(arm, pts)
 
+    def _hides(self, arm: str, q: np.ndarray, points_world: np.ndarray) -> bool:
+        """Whether the arm at ``q`` (the other at home) hides most of the points from the camera.
+
+        The object must stay in view while it is tracked and fused.
+        """
+        joints = dict(self.home)
+        joints[arm] = np.asarray(q, dtype=np.float64)
+        state = RobotState(joints)
+        return self.model.hidden_fraction(self.camera, state, points_world) > self.config.max_hidden
+
     def _gripper_clear_of_table(self, T_world_tool: np.ndarray) -> bool:
         for lo, hi in gripper_boxes(self.model.specs[self.gripper_arm].tool, 0.08):
             corners = np.array(
@@ -347,6 +361,8 @@ class ManipulationPlanner:
             q_lift = up[-1]
         if not self._line_free(arm, np.vstack([q_grasp[None], up])):
             return self._no(f"{tool} lift path in collision")
+        if self._hides(arm, q_lift, est.world_shell() + height * _Z):
+            return self._no(f"the {arm} arm would hide the object from the camera at the lift")
         return _Pick(arm, tool, T_obj_tool, T, q_pre, q_grasp, q_lift, descend, up)
 
     def _line(
