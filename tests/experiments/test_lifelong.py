@@ -287,3 +287,51 @@ def test_the_baseline_never_touches_the_memory(tmp_path):
     assert [r["system"] for r in rows] == ["baseline"]
     assert rows[0]["memory_id"] is None and rows[0]["recognized_id"] is None
     assert np.isfinite(rows[0]["volume_first_m3"])
+
+
+@pytest.mark.slow
+def test_two_robots_share_one_memory(tmp_path):
+    memory = tmp_path / "mem"
+    rc = subprocess.run(
+        _cli(
+            "--sequence",
+            "mustard_bottle,mustard_bottle,mustard_bottle,mustard_bottle",
+            "--fast",
+            "--fps",
+            "5",
+            "--seed",
+            "5",
+            "--systems",
+            "proposed",
+            "--workers",
+            "2",
+            "--jobs",
+            "2",
+            "--memory",
+            str(memory),
+            "--out",
+            str(tmp_path / "out"),
+            "--quiet",
+        ),
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert rc.returncode == 0, rc.stderr[-2000:]
+    rows = read_records(tmp_path / "out" / "tasks.jsonl")
+    assert sorted((r["worker"], r["task"]) for r in rows) == [(0, 0), (0, 2), (1, 1), (1, 3)]
+    results = json.loads((tmp_path / "out" / "results.json").read_text())
+    p = results["proposed"]
+    assert p["memory_problems"] == 0 and results["workers"] == 2
+    # A recognition counts as another robot's when the record it matched was
+    # stored by the other worker.
+    authors = {r["memory_id"]: r["robot"] for r in rows if r["memory_id"] and not r["reused"]}
+    cross = sum(
+        r["recognition"] == "tp" and authors.get(r["recognized_id"], r["robot"]) != r["robot"]
+        for r in rows
+    )
+    assert p["cross_worker_recognitions"] == cross
+    mem = ObjectMemory(memory, create=False)
+    assert mem.verify() == []
+    assert len(mem) == len(authors)  # one record per object stored as new, none lost
+    mem.close()

@@ -8,9 +8,10 @@ lie within ``flatness`` of the plane through the point whose normal is their
 least-squares normal (the suction normal), and the disc is covered out to its
 rim (a surface point on that plane within ``rim_gap`` of each of eight rim
 points).
-Points are ranked by how flat the surface under the cup is (the largest
-distance of a disc point from the plane through the point with the cup's own
-axis, the point's normal), plus ``centre_weight`` times their distance from
+The cup's axis is the disc's least-squares normal (a per-point normal of a
+fused surface tilts with its noise). Points are ranked by how flat the surface
+under the cup is (the largest distance of a disc point from the disc's plane
+through the point), plus ``centre_weight`` times their distance from
 the centre of their surface patch (the candidates at the same height,
 grouped), so that the first points are the flattest, most central ones: a cup
 on a face's centre rather than on a bottle's curved shoulder, where the lip
@@ -69,7 +70,7 @@ class SuctionPoint:
     ----------
     point : (3,) float64
     normal : (3,) float64
-        Unit outward surface normal.
+        Unit outward normal of the disc under the cup (its least-squares plane).
     distance : float
         Distance from the centre of its surface patch (m).
     unflatness : float
@@ -126,7 +127,7 @@ def suction_points(
     tree = cKDTree(S)
     r = tool.radius
     angles = np.linspace(0, 2 * np.pi, 8, endpoint=False)
-    kept, unflat = [], {}
+    kept, unflat, axis = [], {}, {}
     for i in cand:
         p = S[i]
         near = np.asarray(tree.query_ball_point(p, r))
@@ -140,7 +141,8 @@ def suction_points(
         if (n @ R.T)[2] <= cfg.min_nz:
             continue
         # The lip must lie on the surface around p itself, as the cup meets it.
-        if np.max(np.abs((Q - p) @ n)) > cfg.flatness:
+        off = float(np.max(np.abs((Q - p) @ n)))
+        if off > cfg.flatness:
             continue
         a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
         a /= np.linalg.norm(a)
@@ -150,8 +152,10 @@ def suction_points(
         on_plane = np.abs((S[nearest] - p) @ n) <= cfg.flatness
         if np.all(gap <= cfg.rim_gap) and np.all(on_plane):
             kept.append(i)
-            # What the cup meets: the disc against the plane of its own axis.
-            unflat[i] = float(np.max(np.abs((Q - p) @ N[i])))
+            # The cup's axis is the disc's normal, not the point's own (a TSDF
+            # surface's per-point normals tilt by several degrees with the noise).
+            axis[i] = n
+            unflat[i] = off
     if not kept:
         return []
     kept = np.asarray(kept)
@@ -165,7 +169,9 @@ def suction_points(
             continue  # a speck of noise, not a face
         centre = S[members].mean(axis=0)
         pts = [
-            SuctionPoint(S[i].copy(), N[i].copy(), float(np.linalg.norm(S[i] - centre)), unflat[i])
+            SuctionPoint(
+                S[i].copy(), axis[i].copy(), float(np.linalg.norm(S[i] - centre)), unflat[i]
+            )
             for i in members
         ]
         patches.extend(pts)
