@@ -46,7 +46,14 @@ from .geometry.frame import RGBDFrame
 from .geometry.se3 import invert_transform
 from .memory import ObjectMemory
 from .perception import find_table, segment_object
-from .planning import ManipulationPlanner, ObjectEstimate, PlannerConfig, TaskPlan, execute_plan
+from .planning import (
+    ManipulationPlanner,
+    ObjectEstimate,
+    PlannerConfig,
+    SuctionConfig,
+    TaskPlan,
+    execute_plan,
+)
 from .pose import ParticleFilter, ParticleFilterConfig, TrackerConfig, pixels_in_box
 from .recognition import MIN_OBJECT_PIXELS, ObjectFeatures, Recognizer
 from .recognition.crop import crop_object, crop_scale, rotations
@@ -87,7 +94,9 @@ class PipelineConfig:
         estimated surface (a guarded move that stops at contact), since an
         estimate's surface lies a few millimetres off the true one; active
         perception turns the object with its centre 6 cm below the handoff
-        centre, nearer the camera's axis, so that it stays in view.
+        centre, nearer the camera's axis, so that it stays in view; suction
+        points are ranked with more weight on a face's centre (an estimate's
+        pose and edges err by millimetres).
     k : int
         Cluster centres per remembered object (paper: 64).
     delta : float or None
@@ -109,7 +118,9 @@ class PipelineConfig:
     tsdf: TSDFConfig = TSDFConfig()
     registration: ParticleFilterConfig = ParticleFilterConfig()
     tracker: TrackerConfig = TrackerConfig()
-    planner: PlannerConfig = PlannerConfig(suction_press=0.008, view_height=-0.06)
+    planner: PlannerConfig = PlannerConfig(
+        suction_press=0.008, view_height=-0.06, suction=SuctionConfig(centre_weight=0.15)
+    )
     k: int = 64
     delta: float | None = None
     feature_views: int = 8

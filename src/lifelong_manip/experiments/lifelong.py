@@ -349,7 +349,7 @@ def _run_job(job: _Job, queue=None) -> int:
             body = world.setup_task(task, asset)
             world.judge.start_task(body)
             record = pipeline.run_task(index)
-            world.settle()
+            world.settle(max_steps=2400)  # up to 10 s of simulated time to come to rest
             verdict = world.judge.verdict()
             row = record.to_dict()
             row.update(

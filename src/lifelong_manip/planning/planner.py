@@ -44,7 +44,7 @@ from .estimate import ObjectEstimate
 from .grasps import GraspConfig, antipodal_grasps, gripper_boxes
 from .motion import MotionPlanner
 from .placement import Placement, placements
-from .suction import suction_points
+from .suction import SuctionConfig, suction_points
 
 __all__ = ["ManipulationPlanner", "PlannerConfig"]
 
@@ -83,6 +83,8 @@ class PlannerConfig:
     max_hidden : float
         Largest fraction of the object the picking arm may hide from the camera
         at the lift (the object is tracked from there on).
+    suction : SuctionConfig
+        The suction point search and its ranking.
     lift_step, max_lift : float
         A lift whose end is in collision (U next to the bin's walls) goes this
         much higher, up to ``max_lift``.
@@ -110,6 +112,7 @@ class PlannerConfig:
     max_edges: int = 400
     suction_press: float = 0.0
     max_hidden: float = 0.5
+    suction: SuctionConfig = SuctionConfig()
     lift_step: float = 0.05
     max_lift: float = 0.30
     shift_keep: float = 0.015
@@ -313,7 +316,8 @@ class ManipulationPlanner:
             out = _diverse([(a, b) for _, a, b in scored], cfg.max_grasps)
         else:
             tool_spec: SuctionTool = self.model.specs[self.suction_arm].tool
-            for s in suction_points(est, tool_spec)[: cfg.max_suction * (1 if keep is None else 4)]:
+            ranked = suction_points(est, tool_spec, cfg.suction)
+            for s in ranked[: cfg.max_suction * (1 if keep is None else 4)]:
                 for k in range(cfg.suction_yaws):
                     T_obj_tool = s.T_obj_tool(2 * np.pi * k / cfg.suction_yaws)
                     # The descent aims a little past the surface, as a bellows cup
@@ -734,7 +738,10 @@ class ManipulationPlanner:
                 # The object is tracked all along: the arm must not hide it, and the
                 # turn between waypoints must be free (and on one IK branch).
                 moved = T_k @ T_tool_world
-                if q is None or self._hides(p.arm, q, shell @ moved[:3, :3].T + moved[:3, 3]):
+                ends = k in (0, cfg.turn_steps)  # a tracker rides out a brief occlusion
+                if q is None or (
+                    ends and self._hides(p.arm, q, shell @ moved[:3, :3].T + moved[:3, 3])
+                ):
                     self._no("the arm would hide the object at the active-perception view")
                     break
                 if k == 0:
