@@ -46,7 +46,7 @@ from ..geometry.se3 import invert_transform
 from ..planning.estimate import ObjectEstimate
 from ..pose.tracker import pixels_in_box
 from .icp import ICPConfig, icp_point_to_plane
-from .occupancy import OccupancyConfig, OccupancyGrid
+from .occupancy import FREE, OccupancyConfig, OccupancyGrid
 
 __all__ = [
     "ObjectEstimator",
@@ -291,7 +291,7 @@ class OccupancyEstimator:
             return failed(result.reason, result.fitness)
         self.T_world_obj = result.T_world_obj
         self._failed = 0
-        mask = self._pixels_in_grid(depth, camera, self.T_world_obj)
+        mask = self._pixels_in_grid(depth, camera, self.T_world_obj, not_free=True)
         grid.integrate(depth, camera, camera.T_cam_world @ self.T_world_obj, mask=mask)
         return UpdateResult(
             True, "", self.T_world_obj.copy(), time.perf_counter() - t0, result.fitness
@@ -313,12 +313,28 @@ class OccupancyEstimator:
         return self.grid.to_estimate(self.T_world_obj)
 
     # ----------------------------------------------------------------- helpers
-    def _pixels_in_grid(self, depth, camera, T_world_obj) -> np.ndarray:
-        """Valid pixels whose points lie in the grid's box at ``T_world_obj``, ``(H, W) bool``."""
+    def _pixels_in_grid(self, depth, camera, T_world_obj, not_free: bool = False) -> np.ndarray:
+        """Valid pixels whose points lie in the grid's box at ``T_world_obj``, ``(H, W) bool``.
+
+        With ``not_free``, only those in cells not known free: a point in a carved
+        cell is something else near the object (the table, a bin wall, the other
+        arm) and is not marked as the object's.
+        """
         lo, hi = self.grid.bounds
         lo = lo - self.config.box_margin
         hi = hi + self.config.box_margin
-        return pixels_in_box(depth, camera, camera.T_cam_world @ T_world_obj, lo, hi)
+        T_cam_obj = camera.T_cam_world @ T_world_obj
+        mask = pixels_in_box(depth, camera, T_cam_obj, lo, hi)
+        if not_free and mask.any():
+            v, u = np.nonzero(mask)
+            z = depth[v, u].astype(np.float64)
+            x, y = (u - camera.cx) / camera.fx * z, (v - camera.cy) / camera.fy * z
+            p_cam = np.stack([x, y, z], axis=1)
+            T = invert_transform(T_cam_obj)
+            index, inside = self.grid.cell_index(p_cam @ T[:3, :3].T + T[:3, 3])
+            free = self.grid.state[index[:, 0], index[:, 1], index[:, 2]] == FREE
+            mask[v[free | ~inside], u[free | ~inside]] = False
+        return mask
 
 
 def _points_and_normals(

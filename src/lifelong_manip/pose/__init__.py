@@ -17,7 +17,7 @@ from .particle_filter import (
     rendered_points,
 )
 from .scoring import count_inliers, roi_of_mask, roi_of_pixels, systematic_resample
-from .tracker import Tracker, TrackerConfig, TrackResult, pixels_in_box
+from .tracker import Tracker, TrackerConfig, TrackResult, pixels_in_box, pixels_in_volume
 
 __all__ = [
     "HypothesisCheck",
@@ -36,6 +36,7 @@ __all__ = [
     "as_splat_model",
     "count_inliers",
     "pixels_in_box",
+    "pixels_in_volume",
     "rendered_points",
     "roi_of_mask",
     "roi_of_pixels",

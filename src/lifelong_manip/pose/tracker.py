@@ -41,7 +41,7 @@ from ..tsdf.volume import TSDFVolume
 from .config import ParticleFilterConfig
 from .scoring import roi_of_pixels, systematic_resample
 
-__all__ = ["TrackResult", "Tracker", "TrackerConfig", "pixels_in_box"]
+__all__ = ["TrackResult", "Tracker", "TrackerConfig", "pixels_in_box", "pixels_in_volume"]
 
 logger = logging.getLogger(__name__)
 
@@ -312,12 +312,11 @@ class Tracker:
         )
 
     def _integrate(self, frame: RGBDFrame, exclude: np.ndarray | None) -> None:
-        """Fuse the frame at the tracked pose; object pixels are those inside the volume."""
+        """Fuse the frame at the tracked pose (object pixels: :func:`pixels_in_volume`)."""
         camera = frame.camera
         T_cam_obj = camera.T_cam_world @ self.T_world_obj
-        lo, hi = self.volume.bounds
         depth = np.ascontiguousarray(frame.depth, dtype=np.float32)
-        mask = pixels_in_box(depth, camera, T_cam_obj, lo, hi)
+        mask = pixels_in_volume(depth, camera, T_cam_obj, self.volume)
         if exclude is not None:
             depth = np.where(exclude, 0.0, depth).astype(np.float32)
             mask &= ~exclude
@@ -370,6 +369,71 @@ def pixels_in_box(
         hi,
         np.asarray(_box_window(camera, T_cam_obj, lo, hi), np.int64),
     )
+
+
+def pixels_in_volume(depth: np.ndarray, camera, T_cam_obj: np.ndarray, volume) -> np.ndarray:
+    """Valid pixels whose points lie in a TSDF model's grid, outside its known free space.
+
+    A point in a voxel that views have carved (or seen in front of the surface by
+    more than the truncation) is something else near the object, such as the
+    table under it, a bin wall or the other arm, and must not be fused as the
+    object's surface; unseen voxels and the surface band count as the object.
+
+    Parameters
+    ----------
+    depth : (H, W) float32
+        Metres, 0 = invalid (never inside).
+    camera : CameraModel
+    T_cam_obj : (4, 4) float64
+        The model's frame in the camera frame.
+    volume : TSDFVolume
+
+    Returns
+    -------
+    (H, W) bool
+    """
+    lo, hi = volume.bounds
+    T_cam_obj = np.asarray(T_cam_obj, np.float64)
+    return _pixels_in_volume(
+        np.ascontiguousarray(depth, dtype=np.float32),
+        camera.fx,
+        camera.fy,
+        camera.cx,
+        camera.cy,
+        invert_transform(T_cam_obj),
+        np.asarray(volume.origin, np.float64),
+        float(volume.voxel_size),
+        volume.tsdf,
+        volume.weight,
+        float(volume.truncation),
+        np.asarray(_box_window(camera, T_cam_obj, lo, hi), np.int64),
+    )
+
+
+@nb.njit(parallel=True, cache=True)
+def _pixels_in_volume(depth, fx, fy, cx, cy, T_obj_cam, origin, vs, tsdf, weight, trunc, window):
+    """Pixels whose point falls in a voxel that is unseen or within the surface band."""
+    height, width = depth.shape
+    nx, ny, nz = tsdf.shape
+    mask = np.zeros((height, width), dtype=np.bool_)
+    R, t = T_obj_cam[:3, :3], T_obj_cam[:3, 3]
+    limit = 0.999 * trunc
+    for v in nb.prange(window[2], window[3]):
+        for u in range(window[0], window[1]):
+            z = depth[v, u]
+            if not z > 0:
+                continue
+            x = (u - cx) / fx * z
+            y = (v - cy) / fy * z
+            px = R[0, 0] * x + R[0, 1] * y + R[0, 2] * z + t[0] - origin[0]
+            py = R[1, 0] * x + R[1, 1] * y + R[1, 2] * z + t[1] - origin[1]
+            pz = R[2, 0] * x + R[2, 1] * y + R[2, 2] * z + t[2] - origin[2]
+            i = int(np.floor(px / vs + 0.5))
+            j = int(np.floor(py / vs + 0.5))
+            k = int(np.floor(pz / vs + 0.5))
+            if 0 <= i < nx and 0 <= j < ny and 0 <= k < nz:
+                mask[v, u] = weight[i, j, k] == 0 or tsdf[i, j, k] < limit
+    return mask
 
 
 def _box_window(camera, T_cam_obj, lo, hi) -> tuple[int, int, int, int]:
