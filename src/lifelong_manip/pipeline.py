@@ -42,6 +42,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .baseline.estimator import ObjectEstimator, OccupancyEstimator, TSDFEstimator
+from .baseline.icp import ICPConfig, icp_point_to_plane
 from .geometry.frame import RGBDFrame
 from .geometry.se3 import invert_transform
 from .memory import ObjectMemory
@@ -87,6 +88,9 @@ class PipelineConfig:
         New models (proposed and no_reuse).
     registration : ParticleFilterConfig
         The particle filter that registers a stored model.
+    refine : ICPConfig
+        The point-to-plane ICP that refines an accepted registration on the
+        object's observed points (a weak prior toward the particle filter's pose).
     tracker : TrackerConfig
         In-hand tracking of a TSDF model.
     planner : PlannerConfig
@@ -117,9 +121,12 @@ class PipelineConfig:
     fps: float = DEFAULT_FPS
     tsdf: TSDFConfig = TSDFConfig()
     registration: ParticleFilterConfig = ParticleFilterConfig()
+    refine: ICPConfig = ICPConfig(prior_sigma_m=0.01, prior_sigma_rad=float(np.deg2rad(5.0)))
     tracker: TrackerConfig = TrackerConfig()
     planner: PlannerConfig = PlannerConfig(
-        suction_press=0.008, view_height=-0.06, suction=SuctionConfig(centre_weight=0.15)
+        suction_press=0.008,
+        view_height=-0.06,
+        suction=SuctionConfig(centre_weight=0.15, flat_quantile=0.95),
     )
     k: int = 64
     delta: float | None = None
@@ -499,16 +506,40 @@ class LifelongPipeline:
             record.rejection = result.reason
             logger.info("registration of %s rejected: %s", record.recognized_id, result.reason)
             return None
-        T_cam_obj = frame.camera.T_cam_world @ result.T_world_obj
+        T_world_obj = self._refine(volume, frame, mask, result.T_world_obj)
+        T_cam_obj = frame.camera.T_cam_world @ T_world_obj
         depth = np.ascontiguousarray(frame.depth, dtype=np.float32)
         lo, hi = volume.bounds
         obj_px = pixels_in_box(depth, frame.camera, T_cam_obj, lo, hi) & mask
         volume.integrate(depth, frame.camera, T_cam_obj, mask=obj_px, rgb=frame.rgb)
-        estimator = TSDFEstimator.from_model(volume, result.T_world_obj, self.rng, cfg.tracker)
+        estimator = TSDFEstimator.from_model(volume, T_world_obj, self.rng, cfg.tracker)
         # As for a new model: at this pose, nothing of the object lies in the table,
         # the cell's boxes or outside the objects' area (only unseen voxels change).
         estimator.exclude_space(self._excluded_boxes())
         return estimator
+
+    def _refine(self, volume, frame: RGBDFrame, mask: np.ndarray, T_world_obj: np.ndarray):
+        """The registered pose refined by point-to-plane ICP on the object's observed points.
+
+        The particle filter's pose is good to a centimetre and a few degrees; a
+        suction cup must land within millimetres. Returns the refined pose
+        ``(4, 4)``, or the given one when ICP fails.
+        """
+        points, normals, _ = volume.surface_points()
+        source = frame.points(mask=mask & frame.valid, frame="world")
+        result = icp_point_to_plane(
+            source,
+            points,
+            normals,
+            T_world_obj,
+            camera_position=frame.camera.position,
+            config=self.config.refine,
+            rng=self.rng,
+        )
+        if not result.ok:
+            logger.info("registration kept unrefined: %s", result.reason)
+            return T_world_obj
+        return result.T_world_obj
 
     def _plan_and_execute(self, record, timer, estimator: ObjectEstimator, views) -> None:
         robot, model, cfg = self.robot, self.robot.model, self.config

@@ -15,7 +15,10 @@ and the target region, :meth:`ManipulationPlanner.plan` decides:
    within its tilt limit.
 4. Else, if a suction pick exists, a **handoff** to the gripper arm in the handoff
    zone, then a gripper placement.
-5. Else the task fails, with its reason.
+5. Else, if part of the object is unseen, **active perception** as in 1: what
+   stands in the way may be U, the unseen part (ours; the paper looks closer
+   only when nothing fits).
+6. Else the task fails, with its reason.
 
 Every candidate is checked with the robot's own model only: inverse kinematics
 (pre-grasp 10 cm back along the approach, grasp, lift; above the region,
@@ -598,19 +601,18 @@ class ManipulationPlanner:
 
         if not fits and est.complete:
             return TaskPlan(False, reason="no placement fits the object in any orientation")
-        if not fits:
+
+        def look_closer(why: str) -> TaskPlan | None:
             for tool in ("gripper", "suction"):
                 for p in pick_list(tool, 3, False):
                     ap = self._active_perception(est, p)
                     pick = self._as_pick(est, p, q0[p.arm]) if ap is not None else None
                     if pick is not None:
-                        return TaskPlan(
-                            True,
-                            [pick, ap],
-                            reason="no placement fits the object's estimate",
-                            replan_after=True,
-                        )
-            return TaskPlan(
+                        return TaskPlan(True, [pick, ap], reason=why, replan_after=True)
+            return None
+
+        if not fits:
+            return look_closer("no placement fits the object's estimate") or TaskPlan(
                 False, reason="no placement fits the estimate and no pick allows active perception"
             )
         # 2. gripper pick + gripper place, then 3. suction pick + suction place
@@ -636,6 +638,12 @@ class ManipulationPlanner:
                     return TaskPlan(True, [pick, *steps])
         if not pick_list("gripper", 1, False) and not suction:
             return TaskPlan(False, reason="no grasp or suction point can be reached")
+        # What stands in the way may be the unseen part of the object (U is
+        # conservative): looking closer shrinks it.
+        if not est.complete:
+            plan = look_closer("no placement can be reached with the object's estimate")
+            if plan is not None:
+                return plan
         return TaskPlan(False, reason="no placement can be reached with any pick, nor by a handoff")
 
     def plan_held(

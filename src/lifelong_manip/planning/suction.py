@@ -52,6 +52,9 @@ class SuctionConfig:
     centre_weight : float
         Metres of unflatness one metre of distance from the patch centre costs
         in the ranking.
+    flat_quantile : float
+        The disc's unflatness is this quantile of its points' distances from
+        the plane (1: the largest; below 1 ignores a fused surface's stray points).
     """
 
     min_nz: float = 0.8
@@ -60,6 +63,7 @@ class SuctionConfig:
     max_candidates: int = 600
     min_patch: int = 5
     centre_weight: float = 0.03
+    flat_quantile: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -141,7 +145,7 @@ def suction_points(
         if (n @ R.T)[2] <= cfg.min_nz:
             continue
         # The lip must lie on the surface around p itself, as the cup meets it.
-        off = float(np.max(np.abs((Q - p) @ n)))
+        off = float(np.quantile(np.abs((Q - p) @ n), cfg.flat_quantile))
         if off > cfg.flatness:
             continue
         a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
