@@ -110,6 +110,9 @@ class PipelineConfig:
     max_occlusion : float
         An in-hand view is kept for features only if at most this fraction of
         the object's box pixels is the robot's.
+    mask_dilate_px : int
+        The robot's pixel mask of an in-hand frame is grown by this many pixels:
+        a tool's rim fused as the object's would make it look taller.
     area_margin : float
         The first view's unseen space is cut at the objects' area of the layout
         grown by this much (m), and at the static cell's boxes.
@@ -132,6 +135,7 @@ class PipelineConfig:
     delta: float | None = None
     feature_views: int = 8
     max_occlusion: float = 0.15
+    mask_dilate_px: int = 5
     area_margin: float = 0.0
     seed: int = 0
 
@@ -188,6 +192,8 @@ class TaskRecord:
         planned with (the registered one when reused), and at the end.
     uncertainty_ratio : float or None
         ``volume_used_m3 / volume_first_m3`` when a stored model was registered.
+    feature_views : int
+        Views whose features were stored (the first view and in-hand views).
     frames, tracked_frames, track_failures : int
         Frames captured, frames tracked while held, and those that failed.
     lost : str
@@ -220,6 +226,7 @@ class TaskRecord:
     volume_used_m3: float | None = None
     volume_final_m3: float | None = None
     uncertainty_ratio: float | None = None
+    feature_views: int = 0
     frames: int = 0
     tracked_frames: int = 0
     track_failures: int = 0
@@ -396,7 +403,9 @@ class LifelongPipeline:
         with timer("perception"):
             frame = robot.capture()
             state = robot.joint_states()
-            robot_mask = model.pixel_mask(frame.camera, state, frame.depth)
+            robot_mask = model.pixel_mask(
+                frame.camera, state, frame.depth, dilate_px=self.config.mask_dilate_px
+            )
             try:
                 table = find_table(frame, self.rng, exclude=robot_mask)
                 mask = segment_object(
@@ -559,7 +568,9 @@ class LifelongPipeline:
             if arm is None:
                 return True
             t0 = time.perf_counter()
-            robot_mask = model.pixel_mask(frame.camera, state, frame.depth)
+            robot_mask = model.pixel_mask(
+                frame.camera, state, frame.depth, dilate_px=cfg.mask_dilate_px
+            )
             ee = model.tool_pose(arm, state.joints[arm])
             result = estimator.update(frame, ee, robot_mask)
             record.tracked_frames += 1
@@ -662,6 +673,8 @@ class LifelongPipeline:
             crops = np.stack([c for c, _ in chosen])
             scales = np.array([s for _, s in chosen])
             features.append(recognizer.features_of(crops, scales))
+        in_hand = len(features[1]) if len(features) > 1 else 0
+        record.feature_views = 1 + in_hand
         new = np.concatenate(features).astype(np.float32)
         memory = self.memory
         if record.reused and record.recognized_id is not None:

@@ -142,3 +142,22 @@ def test_constructor_validation():
         OrientedBox(np.eye(4), [1.0, -1.0, 1.0])
     with pytest.raises(ValueError, match=r"\(4, 2\)"):
         OrientedBox(np.eye(4), [1.0, 1.0, 1.0]).contains(np.zeros((4, 2)))
+
+
+def test_upright_box_keeps_the_vertical_axis():
+    rng = np.random.default_rng(0)
+    # A 21 x 6 x 16 cm box standing, yawed 30 degrees, its points a little noisy.
+    half = np.array([0.105, 0.03, 0.08])
+    pts = rng.uniform(-half, half, (4000, 3))
+    c, s = np.cos(np.pi / 6), np.sin(np.pi / 6)
+    R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    pts = pts @ R.T + rng.normal(0, 0.002, pts.shape)
+    box = OrientedBox.upright(pts)
+    vertical = np.argmax(np.abs(box.T_world_box[2, :3]))
+    assert abs(box.T_world_box[2, vertical]) == pytest.approx(1.0)
+    assert box.extents[vertical] == pytest.approx(0.16, abs=0.01)
+    np.testing.assert_allclose(np.sort(box.extents), [0.06, 0.16, 0.21], atol=0.012)
+    with pytest.raises(ValueError, match="up"):
+        OrientedBox.upright(pts, up=(0.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="at least 3"):
+        OrientedBox.upright(pts[:2])

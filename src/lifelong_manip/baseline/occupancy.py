@@ -65,7 +65,7 @@ from ..geometry.grid_boxes import grid_cells_in_boxes
 from ..geometry.obb import OrientedBox
 from ..geometry.plane import Plane
 from ..geometry.se3 import invert_transform
-from ..planning.estimate import ObjectEstimate, grid_subsample
+from ..planning.estimate import ObjectEstimate, grid_subsample, placement_box
 from ..tsdf.volume import occluded_region_endpoints
 
 __all__ = ["FREE", "OCCUPIED", "UNSEEN", "OccupancyConfig", "OccupancyGrid"]
@@ -744,7 +744,7 @@ class OccupancyGrid:
             surface=points,
             normals=normals,
             shell=np.vstack([shell, hull_vertices]),
-            box=OrientedBox.from_points(hull_vertices),
+            box=placement_box(hull_vertices, T_world_obj),
             T_world_obj=T,
             volume=self.conservative_volume(),
             spacing=spacing,

@@ -215,6 +215,46 @@ class OrientedBox:
         return _fit_in_frame(R_world_box, points)
 
     @classmethod
+    def upright(cls, points: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0)) -> OrientedBox:
+        """The smallest box around a point cloud with one axis along ``up``.
+
+        The other two axes are those of the minimum-area rectangle of the points
+        seen along ``up``. For an object standing on a support (or hanging from a
+        tool), this box keeps the vertical: a minimum-volume box of a noisy cloud
+        may tilt by a few degrees, which makes a long object look centimetres taller.
+
+        Parameters
+        ----------
+        points : (n, 3) float64
+            Points, metres, ``n >= 3``.
+        up : (3,) float
+            The direction kept as an axis (need not be unit length).
+
+        Returns
+        -------
+        OrientedBox
+            Extents sorted ascending, right-handed ``T_world_box``.
+
+        Raises
+        ------
+        ValueError
+            For fewer than 3 points, a wrong shape, non-finite coordinates or a
+            zero ``up``.
+        """
+        points = check_points(points)
+        if len(points) < 3:
+            raise ValueError(f"upright needs at least 3 points, got {len(points)}")
+        up = np.asarray(up, dtype=np.float64)
+        norm = np.linalg.norm(up)
+        if up.shape != (3,) or not norm > 0:
+            raise ValueError(f"up must be a non-zero (3,) vector, got {up}")
+        up = up / norm
+        a = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
+        a /= np.linalg.norm(a)
+        basis = np.stack([a, np.cross(up, a), up])
+        return _fit_in_frame(_planar_axes(points, basis), points)
+
+    @classmethod
     def axis_aligned(cls, points: np.ndarray) -> OrientedBox:
         """Axis-aligned bounding box of a point cloud.
 

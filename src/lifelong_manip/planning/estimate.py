@@ -24,7 +24,21 @@ from ..geometry.obb import OrientedBox
 from ..geometry.se3 import transform_points, transform_vectors
 from ..tsdf.volume import TSDFVolume
 
-__all__ = ["ObjectEstimate", "grid_subsample"]
+__all__ = ["ObjectEstimate", "grid_subsample", "placement_box"]
+
+
+def placement_box(points_obj: np.ndarray, T_world_obj: np.ndarray) -> OrientedBox:
+    """B_O for placement: the box of Ô's points ``(n, 3)`` (object frame) that keeps
+    the world's vertical, unless the minimum-volume box is over 10 % smaller.
+
+    The placements turn B_O by axis-aligned rotations; a minimum-volume box of a
+    fused, noisy U tilts by a few degrees, and a 21 cm box tilted 3.6 degrees
+    stands 1.3 cm taller than it is.
+    """
+    up = np.asarray(T_world_obj, dtype=np.float64)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+    tight = OrientedBox.from_points(points_obj)
+    upright = OrientedBox.upright(points_obj, up)
+    return upright if upright.volume <= 1.1 * tight.volume else tight
 
 
 def grid_subsample(points: np.ndarray, spacing: float) -> np.ndarray:
@@ -98,7 +112,7 @@ class ObjectEstimate:
             surface=points,
             normals=normals,
             shell=np.vstack([shell, hull.vertices]),
-            box=OrientedBox.from_points(hull.vertices),
+            box=placement_box(hull.vertices, T_world_obj),
             T_world_obj=T_world_obj,
             volume=volume.conservative_volume(),
             spacing=spacing,
