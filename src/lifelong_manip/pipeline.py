@@ -94,7 +94,7 @@ class PipelineConfig:
     tracker : TrackerConfig
         In-hand tracking of a TSDF model.
     planner : PlannerConfig
-        The decision and motion parameters; a suction descent aims 8 mm past the
+        The decision and motion parameters; a suction descent aims 3 mm past the
         estimated surface (a guarded move that stops at contact), since an
         estimate's surface lies a few millimetres off the true one; active
         perception turns the object with its centre 6 cm below the handoff
@@ -127,9 +127,9 @@ class PipelineConfig:
     refine: ICPConfig = ICPConfig(prior_sigma_m=0.01, prior_sigma_rad=float(np.deg2rad(5.0)))
     tracker: TrackerConfig = TrackerConfig()
     planner: PlannerConfig = PlannerConfig(
-        suction_press=0.008,
+        suction_press=0.003,
         view_height=-0.06,
-        suction=SuctionConfig(centre_weight=0.15, flat_quantile=0.95),
+        suction=SuctionConfig(centre_weight=0.15, flat_quantile=0.95, rim_margin=0.004),
     )
     k: int = 64
     delta: float | None = None

@@ -52,6 +52,9 @@ class SuctionConfig:
     centre_weight : float
         Metres of unflatness one metre of distance from the patch centre costs
         in the ranking.
+    rim_margin : float
+        The disc must be covered this much beyond the cup's radius (m): room for
+        the errors of an estimated pose on a face barely wider than the cup.
     flat_quantile : float
         The disc's unflatness is this quantile of its points' distances from
         the plane (1: the largest; below 1 ignores a fused surface's stray points).
@@ -64,6 +67,7 @@ class SuctionConfig:
     min_patch: int = 5
     centre_weight: float = 0.03
     flat_quantile: float = 1.0
+    rim_margin: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -151,7 +155,7 @@ def suction_points(
         a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
         a /= np.linalg.norm(a)
         b = np.cross(n, a)
-        rim = p + r * (np.cos(angles)[:, None] * a + np.sin(angles)[:, None] * b)
+        rim = p + (r + cfg.rim_margin) * (np.cos(angles)[:, None] * a + np.sin(angles)[:, None] * b)
         gap, nearest = tree.query(rim)
         on_plane = np.abs((S[nearest] - p) @ n) <= cfg.flatness
         if np.all(gap <= cfg.rim_gap) and np.all(on_plane):
