@@ -147,3 +147,23 @@ def test_the_footprint_minimum_table_is_exact():
         for v in range(0, 37 - p + 1, 3):
             for u in range(0, 53 - p + 1, 4):
                 assert table[k, v, u] == depth[v : v + p, u : u + p].min()
+
+
+def test_exclude_space_frees_only_unseen_cells_in_the_boxes():
+    T = box_pose(EXT)
+    frame, mask = frame_of(camera_at((0.6, 0.0, 0.45)), EXT, T)
+    grid = OccupancyGrid.from_first_view(frame, mask, TABLE)
+    before = grid.state.copy()
+    # The camera looks from +x: the shadow reaches past the box's back (x = -0.04).
+    wall = (
+        np.array([[1, 0, 0, -0.55], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]),
+        np.full(3, 0.5),
+    )
+    freed = grid.exclude_space([wall])
+    centres = grid.cell_centers(np.argwhere(np.ones(grid.shape, bool))).reshape(*grid.shape, 3)
+    world = centres @ grid.T_world_obj[:3, :3].T + grid.T_world_obj[:3, 3]
+    in_wall = world[..., 0] <= -0.05 + 1e-9
+    assert freed == int(np.count_nonzero((before == UNSEEN) & in_wall)) and freed > 0
+    assert np.all(grid.state[in_wall] != UNSEEN)
+    np.testing.assert_array_equal(grid.state[before == OCCUPIED], OCCUPIED)
+    np.testing.assert_array_equal(grid.state[~in_wall], before[~in_wall])
