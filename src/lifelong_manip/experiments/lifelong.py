@@ -8,7 +8,8 @@
     pipeline's own record (:class:`~lifelong_manip.pipeline.TaskRecord`) joined
     with the simulator's truth, read here by the evaluation only: ``object``
     (which object the task really was), ``success`` and ``reason`` (the
-    judge's), ``recognition`` (``tp``, ``fn``, ``fp``, ``tn``).
+    judge's), ``recognition`` (``tp``, ``fn``, ``fp``, ``tn``), and
+    ``times["rendering"]``, the simulator's share of the others (its frames).
 ``results.json``
     The counts per system (:func:`summarize`), the proposed system's
     recognition, rejection, uncertainty and Chamfer figures, ``wall_s``.
@@ -348,7 +349,9 @@ def _run_job(job: _Job, queue=None) -> int:
             robot.reset()
             body = world.setup_task(task, asset)
             world.judge.start_task(body)
+            render_before = world.render_s
             record = pipeline.run_task(index)
+            record.times["rendering"] = world.render_s - render_before  # within the others
             world.settle(max_steps=2400)  # up to 10 s of simulated time to come to rest
             verdict = world.judge.verdict()
             row = record.to_dict()

@@ -16,6 +16,7 @@ and meshes, goes through :attr:`SimWorld.judge`.
 from __future__ import annotations
 
 import logging
+import time as _time
 
 import numpy as np
 import pybullet as p
@@ -71,6 +72,7 @@ class SimWorld:
         p.setGravity(0, 0, -9.81, physicsClientId=cid)
         p.setTimeStep(_TIME_STEP, physicsClientId=cid)
         self.time = 0.0
+        self.render_s = 0.0  # wall seconds spent rendering frames
         self.sensor = RGBDSensor(
             camera=default_camera(self.layout), noise=noise or DepthNoiseModel()
         )
@@ -184,8 +186,14 @@ class SimWorld:
         return self.sensor.camera
 
     def capture(self, rng: np.random.Generator) -> RGBDFrame:
-        """A noisy RGB-D frame from the torso camera, as the real sensor gives it."""
-        return self.sensor.capture(self.client, rng, time=self.time)
+        """A noisy RGB-D frame from the torso camera, as the real sensor gives it.
+
+        The wall time of rendering and noise adds up in :attr:`render_s`.
+        """
+        t0 = _time.perf_counter()
+        frame = self.sensor.capture(self.client, rng, time=self.time)
+        self.render_s += _time.perf_counter() - t0
+        return frame
 
     def robot_state(self) -> RobotState:
         """Joint positions of both arms and the gripper opening (the encoders)."""
