@@ -460,9 +460,10 @@ class LifelongPipeline:
                     record.uncertainty_ratio = record.volume_used_m3 / record.volume_first_m3
 
         views: list[tuple[np.ndarray, float]] = []
-        try:
-            self._plan_and_execute(record, timer, estimator, views)
-        finally:
+
+        def finish() -> None:
+            # After the task, failed or not, what was learnt is kept; an
+            # interruption (Ctrl-C) or a bug leaves the memory as it was.
             try:
                 final = estimator.estimate()
                 record.volume_final_m3 = float(final.volume)
@@ -473,6 +474,13 @@ class LifelongPipeline:
                 self._progress("remember", record.frames)
                 with timer("memory"):
                     self._remember(record, estimator, recognizer, features, views)
+
+        try:
+            self._plan_and_execute(record, timer, estimator, views)
+        except _Failure:
+            finish()
+            raise
+        finish()
 
     def _excluded_boxes(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """Where an object on the table cannot be: ``(T_world_box (4, 4), half_extents (3,))``.
