@@ -29,6 +29,7 @@ def atomic_write_bytes(path: Path, data: bytes, fsync: bool = True) -> None:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, 0o644)  # as an ordinary file, not mkstemp's 0600
         with os.fdopen(fd, "wb") as stream:
             stream.write(data)
             if fsync:
