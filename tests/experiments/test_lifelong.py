@@ -146,6 +146,26 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "lifelong_manip.cli", "run", *args]
 
 
+def _quick_run(tmp_path: Path, memory: Path, *args: str) -> subprocess.CompletedProcess:
+    """``lifelong-manip run --fast --fps 5 --quiet`` into ``tmp_path / "out"``."""
+    return subprocess.run(
+        _cli(
+            *args,
+            "--fast",
+            "--fps",
+            "5",
+            "--memory",
+            str(memory),
+            "--out",
+            str(tmp_path / "out"),
+            "--quiet",
+        ),
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+
+
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     """One short run, killed with Ctrl-C after its first task and resumed."""
@@ -262,25 +282,7 @@ def first_id(out: Path) -> str:
 @pytest.mark.slow
 def test_the_baseline_never_touches_the_memory(tmp_path):
     memory = tmp_path / "never"
-    rc = subprocess.run(
-        _cli(
-            "--sequence",
-            "sugar_box",
-            "--fast",
-            "--fps",
-            "5",
-            "--systems",
-            "baseline",
-            "--memory",
-            str(memory),
-            "--out",
-            str(tmp_path / "out"),
-            "--quiet",
-        ),
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    rc = _quick_run(tmp_path, memory, "--sequence", "sugar_box", "--systems", "baseline")
     assert rc.returncode == 0, rc.stderr[-2000:]
     assert not memory.exists()
     rows = read_records(tmp_path / "out" / "tasks.jsonl")
@@ -292,30 +294,19 @@ def test_the_baseline_never_touches_the_memory(tmp_path):
 @pytest.mark.slow
 def test_two_robots_share_one_memory(tmp_path):
     memory = tmp_path / "mem"
-    rc = subprocess.run(
-        _cli(
-            "--sequence",
-            "mustard_bottle,mustard_bottle,mustard_bottle,mustard_bottle",
-            "--fast",
-            "--fps",
-            "5",
-            "--seed",
-            "5",
-            "--systems",
-            "proposed",
-            "--workers",
-            "2",
-            "--jobs",
-            "2",
-            "--memory",
-            str(memory),
-            "--out",
-            str(tmp_path / "out"),
-            "--quiet",
-        ),
-        capture_output=True,
-        text=True,
-        timeout=900,
+    rc = _quick_run(
+        tmp_path,
+        memory,
+        "--sequence",
+        "mustard_bottle,mustard_bottle,mustard_bottle,mustard_bottle",
+        "--seed",
+        "5",
+        "--systems",
+        "proposed",
+        "--workers",
+        "2",
+        "--jobs",
+        "2",
     )
     assert rc.returncode == 0, rc.stderr[-2000:]
     rows = read_records(tmp_path / "out" / "tasks.jsonl")
