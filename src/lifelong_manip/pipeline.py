@@ -55,7 +55,13 @@ from .planning import (
     TaskPlan,
     execute_plan,
 )
-from .pose import ParticleFilter, ParticleFilterConfig, TrackerConfig, pixels_in_box
+from .pose import (
+    ParticleFilter,
+    ParticleFilterConfig,
+    TrackerConfig,
+    pixels_in_box,
+    pixels_in_volume,
+)
 from .recognition import MIN_OBJECT_PIXELS, ObjectFeatures, Recognizer
 from .recognition.crop import crop_object, crop_scale, rotations
 from .robot.interface import DEFAULT_FPS, Robot
@@ -654,8 +660,9 @@ class LifelongPipeline:
             return
         camera = frame.camera
         depth = np.ascontiguousarray(frame.depth, dtype=np.float32)
-        lo, hi = estimator.volume.bounds
-        box = pixels_in_box(depth, camera, camera.T_cam_world @ estimator.T_world_obj, lo, hi)
+        box = pixels_in_volume(
+            depth, camera, camera.T_cam_world @ estimator.T_world_obj, estimator.volume
+        )
         n_box = int(np.count_nonzero(box))
         if n_box < MIN_OBJECT_PIXELS:
             return

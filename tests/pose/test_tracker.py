@@ -168,3 +168,21 @@ def test_object_pixels_are_searched_only_where_the_box_projects():
     # A box reaching behind the camera searches the whole image.
     behind = make_transform(np.eye(3), [0.0, 0.0, 0.05])
     assert _box_window(camera, behind, lo, hi) == (0, 640, 0, 480)
+
+
+def test_pixels_in_volume_leave_out_known_free_space():
+    from lifelong_manip.geometry.camera import CameraModel
+    from lifelong_manip.pose import pixels_in_box, pixels_in_volume
+
+    cam = CameraModel.from_intrinsics(60.0, 60.0, 32.0, 24.0, 64, 48)
+    vol = TSDFVolume.from_bounds(np.full(3, -0.05), np.full(3, 0.05), TSDFConfig(voxel_size=0.01))
+    T_cam_obj = make_transform(np.eye(3), np.array([0.0, 0.0, 0.5]))
+    depth = np.full((48, 64), 0.5, np.float32)  # a wall through the volume's centre
+    inside = pixels_in_box(depth, cam, T_cam_obj, *vol.bounds)
+    assert inside.any()
+    np.testing.assert_array_equal(pixels_in_volume(depth, cam, T_cam_obj, vol), inside)  # unseen
+    vol.weight[:] = 1.0
+    vol.tsdf[:] = vol.truncation  # all carved: the wall is not the object
+    assert not pixels_in_volume(depth, cam, T_cam_obj, vol).any()
+    vol.tsdf[:, :, 5] = 0.0  # the surface band at the wall's depth
+    np.testing.assert_array_equal(pixels_in_volume(depth, cam, T_cam_obj, vol), inside)

@@ -44,7 +44,7 @@ from ..geometry.frame import RGBDFrame
 from ..geometry.plane import Plane
 from ..geometry.se3 import invert_transform
 from ..planning.estimate import ObjectEstimate
-from ..pose.tracker import pixels_in_box
+from ..pose.tracker import pixel_points, pixels_in_box
 from .icp import ICPConfig, icp_point_to_plane
 from .occupancy import FREE, OccupancyConfig, OccupancyGrid
 
@@ -326,12 +326,8 @@ class OccupancyEstimator:
         T_cam_obj = camera.T_cam_world @ T_world_obj
         mask = pixels_in_box(depth, camera, T_cam_obj, lo, hi)
         if not_free and mask.any():
-            v, u = np.nonzero(mask)
-            z = depth[v, u].astype(np.float64)
-            x, y = (u - camera.cx) / camera.fx * z, (v - camera.cy) / camera.fy * z
-            p_cam = np.stack([x, y, z], axis=1)
-            T = invert_transform(T_cam_obj)
-            index, inside = self.grid.cell_index(p_cam @ T[:3, :3].T + T[:3, 3])
+            v, u, points = pixel_points(depth, camera, T_cam_obj, mask)
+            index, inside = self.grid.cell_index(points)
             free = self.grid.state[index[:, 0], index[:, 1], index[:, 2]] == FREE
             mask[v[free | ~inside], u[free | ~inside]] = False
         return mask

@@ -17,7 +17,14 @@ from .particle_filter import (
     rendered_points,
 )
 from .scoring import count_inliers, roi_of_mask, roi_of_pixels, systematic_resample
-from .tracker import Tracker, TrackerConfig, TrackResult, pixels_in_box, pixels_in_volume
+from .tracker import (
+    Tracker,
+    TrackerConfig,
+    TrackResult,
+    pixel_points,
+    pixels_in_box,
+    pixels_in_volume,
+)
 
 __all__ = [
     "HypothesisCheck",
@@ -35,6 +42,7 @@ __all__ = [
     "TrackerConfig",
     "as_splat_model",
     "count_inliers",
+    "pixel_points",
     "pixels_in_box",
     "pixels_in_volume",
     "rendered_points",

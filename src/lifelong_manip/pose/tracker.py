@@ -41,7 +41,14 @@ from ..tsdf.volume import TSDFVolume
 from .config import ParticleFilterConfig
 from .scoring import roi_of_pixels, systematic_resample
 
-__all__ = ["TrackResult", "Tracker", "TrackerConfig", "pixels_in_box", "pixels_in_volume"]
+__all__ = [
+    "TrackResult",
+    "Tracker",
+    "TrackerConfig",
+    "pixel_points",
+    "pixels_in_box",
+    "pixels_in_volume",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -371,6 +378,21 @@ def pixels_in_box(
     )
 
 
+def pixel_points(
+    depth: np.ndarray, camera, T_cam_obj: np.ndarray, mask: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The masked pixels ``(v, u)`` and their back-projected points ``(n, 3)`` in the object frame.
+
+    ``depth (H, W)`` metres, ``T_cam_obj (4, 4)`` the object frame in the camera
+    frame, ``mask (H, W) bool`` (its pixels should have a valid depth).
+    """
+    v, u = np.nonzero(mask)
+    z = np.asarray(depth, dtype=np.float64)[v, u]
+    p_cam = np.stack([(u - camera.cx) / camera.fx * z, (v - camera.cy) / camera.fy * z, z], 1)
+    T = invert_transform(np.asarray(T_cam_obj, np.float64))
+    return v, u, p_cam @ T[:3, :3].T + T[:3, 3]
+
+
 def pixels_in_volume(depth: np.ndarray, camera, T_cam_obj: np.ndarray, volume) -> np.ndarray:
     """Valid pixels whose points lie in a TSDF model's grid, outside its known free space.
 
@@ -393,46 +415,13 @@ def pixels_in_volume(depth: np.ndarray, camera, T_cam_obj: np.ndarray, volume) -
     (H, W) bool
     """
     lo, hi = volume.bounds
-    T_cam_obj = np.asarray(T_cam_obj, np.float64)
-    return _pixels_in_volume(
-        np.ascontiguousarray(depth, dtype=np.float32),
-        camera.fx,
-        camera.fy,
-        camera.cx,
-        camera.cy,
-        invert_transform(T_cam_obj),
-        np.asarray(volume.origin, np.float64),
-        float(volume.voxel_size),
-        volume.tsdf,
-        volume.weight,
-        float(volume.truncation),
-        np.asarray(_box_window(camera, T_cam_obj, lo, hi), np.int64),
-    )
-
-
-@nb.njit(parallel=True, cache=True)
-def _pixels_in_volume(depth, fx, fy, cx, cy, T_obj_cam, origin, vs, tsdf, weight, trunc, window):
-    """Pixels whose point falls in a voxel that is unseen or within the surface band."""
-    height, width = depth.shape
-    nx, ny, nz = tsdf.shape
-    mask = np.zeros((height, width), dtype=np.bool_)
-    R, t = T_obj_cam[:3, :3], T_obj_cam[:3, 3]
-    limit = 0.999 * trunc
-    for v in nb.prange(window[2], window[3]):
-        for u in range(window[0], window[1]):
-            z = depth[v, u]
-            if not z > 0:
-                continue
-            x = (u - cx) / fx * z
-            y = (v - cy) / fy * z
-            px = R[0, 0] * x + R[0, 1] * y + R[0, 2] * z + t[0] - origin[0]
-            py = R[1, 0] * x + R[1, 1] * y + R[1, 2] * z + t[1] - origin[1]
-            pz = R[2, 0] * x + R[2, 1] * y + R[2, 2] * z + t[2] - origin[2]
-            i = int(np.floor(px / vs + 0.5))
-            j = int(np.floor(py / vs + 0.5))
-            k = int(np.floor(pz / vs + 0.5))
-            if 0 <= i < nx and 0 <= j < ny and 0 <= k < nz:
-                mask[v, u] = weight[i, j, k] == 0 or tsdf[i, j, k] < limit
+    mask = pixels_in_box(depth, camera, T_cam_obj, lo, hi)
+    if mask.any():
+        v, u, points = pixel_points(depth, camera, T_cam_obj, mask)
+        index = np.floor((points - volume.origin) / volume.voxel_size + 0.5).astype(np.int64)
+        i, j, k = np.clip(index, 0, np.array(volume.shape) - 1).T
+        free = (volume.weight[i, j, k] > 0) & (volume.tsdf[i, j, k] >= 0.999 * volume.truncation)
+        mask[v[free], u[free]] = False
     return mask
 
 
