@@ -99,7 +99,7 @@ def test_a_box_that_fits_one_way_gets_exactly_the_fitting_orientations():
     expected = [
         k
         for k, R in enumerate(axis_rotations())
-        if np.all(np.abs(R) @ est.box.extents <= region.inner_size - 0.008)
+        if np.all(np.abs(R) @ est.box.extents <= region.inner_size - [0.008, 0.008, 0.004])
     ]
     assert sorted(p.index for p in found) == expected and len(expected) > 0
     for p in found:
@@ -109,6 +109,44 @@ def test_a_box_that_fits_one_way_gets_exactly_the_fitting_orientations():
         world = corners @ p.T_world_obj[:3, :3].T + p.T_world_obj[:3, 3]
         assert region.contains(world).all()
     assert placements(_box((0.30, 0.30, 0.30)), region) == []
+
+
+def test_the_margin_is_kept_from_the_walls_and_rim_not_from_the_floor():
+    region = TargetRegion.from_layout(SceneLayout())  # 0.17 deep
+    depth = float(region.inner_size[2])
+    tall = _box((0.21, 0.06, depth - 0.006))
+    on_side = placements(tall, region, margin=0.004)
+    heights = [(np.abs(p.R_region_box) @ tall.box.extents)[2] for p in on_side]
+    assert np.isclose(max(heights), depth - 0.006)  # it may stand on its side
+    assert all(p.clearance[2] > 0 for p in on_side)
+    taller = _box((0.21, 0.06, depth - 0.002))
+    lying = placements(taller, region, margin=0.004)
+    assert lying and all((np.abs(p.R_region_box) @ taller.box.extents)[2] < 0.1 for p in lying)
+    for p in on_side:
+        corners = trimesh.creation.box((0.21, 0.06, depth - 0.006)).vertices
+        world = corners @ p.T_world_obj[:3, :3].T + p.T_world_obj[:3, 3]
+        assert region.contains(world, tol=1e-9).all()
+
+
+def test_a_tsdf_estimate_bounds_its_surface_where_carving_removed_u():
+    from lifelong_manip.tsdf import TSDFConfig, TSDFVolume
+
+    cfg = TSDFConfig(voxel_size=0.004, truncation_voxels=3.0)
+    vol = TSDFVolume.from_bounds(np.full(3, -0.05), np.full(3, 0.05), cfg)
+    centres = vol.voxel_centers(np.argwhere(np.ones(vol.shape, bool))).reshape(*vol.shape, 3)
+    # A 6 cm cube, seen all round: inside negative, outside positive.
+    d = np.max(np.abs(centres), axis=-1) - 0.03
+    vol.tsdf[:] = np.clip(d, -vol.truncation, vol.truncation)
+    vol.weight[:] = 1.0
+    vol.carved[d > vol.truncation * 0.99] = 1
+    # One view saw the cube's top 2 cm as free (a tracking error): U loses it, S keeps it.
+    vol.carved[centres[..., 2] > 0.01] = 1
+    est = ObjectEstimate.from_tsdf(vol, np.eye(4))
+    assert est.surface[:, 2].max() > 0.025
+    top_of_u = vol.conservative_points()[:, 2].max()
+    assert top_of_u < 0.015
+    assert est.shell[:, 2].max() > 0.025
+    assert est.box.extents.max() > 0.055
 
 
 def test_grid_subsample_keeps_one_point_per_cell():

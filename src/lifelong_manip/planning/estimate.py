@@ -62,7 +62,7 @@ class ObjectEstimate:
     normals : (n, 3) float64
         Unit outward normals of S (object frame).
     shell : (m, 3) float64
-        Points on the boundary of the conservative volume U, at most ``spacing`` apart.
+        Points on the boundary of Ô (U's boundary and S), at most ``spacing`` apart.
     box : OrientedBox
         Minimum oriented box of Ô (``box.T_world_box`` is the box in the object frame).
     T_world_obj : (4, 4) float64
@@ -103,16 +103,21 @@ class ObjectEstimate:
     ) -> ObjectEstimate:
         """The estimate of a TSDF model: S its zero crossings, U its conservative volume.
 
+        ``shell`` and ``box`` bound S as well as U.
+
         Raises ``ValueError`` when U is empty (nothing to plan with).
         """
         points, normals, _ = volume.surface_points()
         hull = volume.conservative_hull()
+        # Ô is S ∪ U: a thin part seen as free from one view and as surface from
+        # another (the carved flag wins in U) still bounds the object.
+        seen = grid_subsample(points, spacing)
         shell = grid_subsample(volume.conservative_boundary_points(), spacing)
         return cls(
             surface=points,
             normals=normals,
-            shell=np.vstack([shell, hull.vertices]),
-            box=placement_box(hull.vertices, T_world_obj),
+            shell=np.vstack([shell, seen, hull.vertices]),
+            box=placement_box(np.vstack([hull.vertices, seen]), T_world_obj),
             T_world_obj=T_world_obj,
             volume=volume.conservative_volume(),
             spacing=spacing,
