@@ -572,7 +572,12 @@ class LifelongPipeline:
         def on_hold(arm: str, holding: bool) -> None:
             if holding:
                 holder[0] = arm
-                estimator.grasped(model.tool_pose(arm, robot.joint_states().joints[arm]))
+                T_tool = model.tool_pose(arm, robot.joint_states().joints[arm])
+                estimator.grasped(T_tool)
+                # The tool's own body is not the object (the robot knows its model):
+                # what the hand hides around the grasp leaves U there.
+                boxes = model.specs[arm].tool.solid_boxes()
+                estimator.exclude_space([(T_tool @ T, half) for T, half in boxes])
             elif holder[0] == arm:
                 holder[0] = None
 

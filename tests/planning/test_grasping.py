@@ -99,7 +99,7 @@ def test_a_box_that_fits_one_way_gets_exactly_the_fitting_orientations():
     expected = [
         k
         for k, R in enumerate(axis_rotations())
-        if np.all(np.abs(R) @ est.box.extents <= region.inner_size - [0.008, 0.008, 0.004])
+        if np.all(np.abs(R) @ est.box.extents <= region.inner_size - [0.008, 0.008, 0.0])
     ]
     assert sorted(p.index for p in found) == expected and len(expected) > 0
     for p in found:
@@ -111,20 +111,21 @@ def test_a_box_that_fits_one_way_gets_exactly_the_fitting_orientations():
     assert placements(_box((0.30, 0.30, 0.30)), region) == []
 
 
-def test_the_margin_is_kept_from_the_walls_and_rim_not_from_the_floor():
+def test_the_margin_is_kept_from_the_walls_not_from_the_floor_or_open_top():
     region = TargetRegion.from_layout(SceneLayout())  # 0.17 deep
     depth = float(region.inner_size[2])
-    tall = _box((0.21, 0.06, depth - 0.006))
+    tall = _box((0.21, 0.06, depth - 0.001))
     on_side = placements(tall, region, margin=0.004)
     heights = [(np.abs(p.R_region_box) @ tall.box.extents)[2] for p in on_side]
-    assert np.isclose(max(heights), depth - 0.006)  # it may stand on its side
+    assert np.isclose(max(heights), depth - 0.001)  # it may stand on its side
     assert all(p.clearance[2] > 0 for p in on_side)
-    taller = _box((0.21, 0.06, depth - 0.002))
+    taller = _box((0.21, 0.06, depth + 0.002))
     lying = placements(taller, region, margin=0.004)
     assert lying and all((np.abs(p.R_region_box) @ taller.box.extents)[2] < 0.1 for p in lying)
     for p in on_side:
-        corners = trimesh.creation.box((0.21, 0.06, depth - 0.006)).vertices
+        corners = trimesh.creation.box((0.21, 0.06, depth - 0.001)).vertices
         world = corners @ p.T_world_obj[:3, :3].T + p.T_world_obj[:3, 3]
+        world[:, 2] -= 0.006  # at rest, the release's drop below
         assert region.contains(world, tol=1e-9).all()
 
 

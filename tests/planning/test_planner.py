@@ -145,3 +145,24 @@ def test_shifted_placements_keep_the_object_inside_the_region(planner):
             assert np.all(np.abs(local[:, :2]) <= room + 1e-6)
             assert np.all(v.clearance >= -1e-9)
     assert shifted > 0
+
+
+def test_active_perception_turns_the_object_half_round_on_one_ik_branch(world, planner):
+    from dataclasses import replace
+
+    _reset(world)
+    # Too long for the bin in every orientation, and not fully seen: look closer.
+    est = replace(
+        ObjectEstimate.from_mesh(trimesh.creation.box((0.06, 0.16, 0.30)), _on_table(0.15)),
+        complete=False,
+    )
+    plan = planner.plan(est)
+    assert plan.success, plan.reason
+    assert plan.replan_after and plan.kinds == ["pick", "active_perception"]
+    ap = plan.actions[1]
+    path = np.vstack([ap.to_view[-1:], ap.turn])
+    assert np.max(np.abs(np.diff(path, axis=0))) <= 0.8  # no jump to another branch
+    start = planner.model.tool_pose(ap.arm, path[0])
+    end = planner.model.tool_pose(ap.arm, path[-1])
+    # A half turn about the world's vertical.
+    np.testing.assert_allclose(end[:3, :3] @ start[:3, :3].T, np.diag([-1.0, -1.0, 1.0]), atol=0.03)

@@ -44,6 +44,20 @@ def test_tools(model):
     assert np.isclose(tool.approach_tilt(tilted), np.deg2rad(50))
 
 
+@pytest.mark.parametrize("tool", [SuctionTool(), ParallelGripper()])
+def test_a_tools_solid_boxes_lie_behind_its_contact(tool):
+    boxes = tool.solid_boxes()
+    assert boxes
+    for T, half in boxes:
+        assert T.shape == (4, 4) and half.shape == (3,) and np.all(half > 0)
+        far_end = T[2, 3] + half[2]  # the box's end nearest the object, along +z
+        assert far_end < 0.0  # nothing of the tool's body reaches the contact point
+    if isinstance(tool, SuctionTool):
+        ((T, half),) = boxes
+        np.testing.assert_allclose(half[:2], tool.radius)
+        assert np.isclose(T[2, 3] - half[2], -tool.length - 0.003)
+
+
 @pytest.mark.parametrize("arm", ["left", "right"])
 def test_both_arms_reach_the_pick_area_from_above(model, arm):
     failures = []

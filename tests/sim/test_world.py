@@ -60,6 +60,15 @@ def test_camera_sees_the_whole_pick_area_and_the_bin(world):
     assert np.mean(np.abs(seen - z) < 0.01) > 0.9
 
 
+def test_rays_that_miss_the_table_end_on_the_floor(world):
+    perfect = world.sensor.render_perfect(world.client)
+    cam = world.camera
+    pts = cam.depth_to_points(perfect.depth, mask=perfect.depth > 0, frame="world")
+    assert (perfect.depth > 0).mean() > 0.99  # no empty sky: every ray ends somewhere
+    floor = pts[:, 2] < world.cell.floor_z + 0.01
+    assert floor.any() and np.all(pts[floor, 2] > world.cell.floor_z - 0.01)
+
+
 def test_captured_frame_shows_the_object(world):
     body = world.setup_task(_task("mustard_bottle", face=0))
     frame = world.capture(np.random.default_rng(1))

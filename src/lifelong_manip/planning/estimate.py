@@ -28,17 +28,22 @@ __all__ = ["ObjectEstimate", "grid_subsample", "placement_box"]
 
 
 def placement_box(points_obj: np.ndarray, T_world_obj: np.ndarray) -> OrientedBox:
-    """B_O for placement: the box of Ô's points ``(n, 3)`` (object frame) that keeps
-    the world's vertical, unless the minimum-volume box is over 10 % smaller.
+    """B_O for placement: the box of Ô's points ``(n, 3)`` (object frame).
 
-    The placements turn B_O by axis-aligned rotations; a minimum-volume box of a
-    fused, noisy U tilts by a few degrees, and a 21 cm box tilted 3.6 degrees
-    stands 1.3 cm taller than it is.
+    The smaller of two boxes that keep a meaningful vertical: the one upright in
+    the world now, and the one aligned with the object frame (the model's frame
+    is the first view's box, upright on the table, so its axes follow the faces
+    of a box-like object however the hand tilts it); the minimum-volume box only
+    if it is over 10 % smaller than both. The placements turn B_O by axis-aligned
+    rotations; a minimum-volume box of a fused, noisy U tilts by a few degrees,
+    and a 21 cm box tilted 3.6 degrees stands 1.3 cm taller than it is.
     """
     up = np.asarray(T_world_obj, dtype=np.float64)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
     tight = OrientedBox.from_points(points_obj)
     upright = OrientedBox.upright(points_obj, up)
-    return upright if upright.volume <= 1.1 * tight.volume else tight
+    aligned = OrientedBox.axis_aligned(points_obj)
+    best = upright if upright.volume <= aligned.volume else aligned
+    return best if best.volume <= 1.1 * tight.volume else tight
 
 
 def grid_subsample(points: np.ndarray, spacing: float) -> np.ndarray:

@@ -5,9 +5,10 @@ the bin, its inner volume less a margin on every side), ``B_O`` the minimum
 oriented box enclosing Ô. ``B_O`` is put at the centre of ``B_place`` in each of
 the 24 rotations that map its axes onto the region's axes (the proper
 rotations among the signed permutations); an orientation is kept when the
-rotated box fits inside ``B_place``. ``B_place`` keeps its margin from the walls
-and from the rim, not from the floor the object rests on. Vertically the box rests on the region's
-floor, released ``drop`` above it (the centre of ``B_place`` in x and y).
+rotated box fits inside ``B_place``. ``B_place`` keeps its margin from the
+walls, not from the floor the object rests on nor from the open top.
+Vertically the box rests on the region's floor, released ``drop`` above it
+(the centre of ``B_place`` in x and y).
 Whether a grasp and an arm can put it there is the planner's question
 (:mod:`lifelong_manip.planning.planner`).
 """
@@ -80,12 +81,13 @@ def placements(
         Its ``box`` is ``B_O`` (object frame).
     region : TargetRegion
     margin : float
-        ``B_place`` is the region shrunk by this on every side but the floor,
-        which the object rests on (m).
+        ``B_place`` is the region shrunk by this from each wall (m); not from the
+        floor, which the object rests on, nor from the open top, below which it
+        only has to end.
     drop : float
         Height above the floor the object is released at (m).
     """
-    inner = np.asarray(region.inner_size, dtype=np.float64) - np.array([2, 2, 1]) * margin
+    inner = np.asarray(region.inner_size, dtype=np.float64) - np.array([2, 2, 0]) * margin
     if np.any(inner <= 0):
         return []
     T_obj_box = estimate.box.T_world_box

@@ -32,7 +32,7 @@ from __future__ import annotations
 import logging
 import time
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -43,7 +43,7 @@ from ..robot.cell import StaticCell
 from ..robot.model import RobotModel
 from .actions import ActivePerception, Handoff, Pick, Place, TaskPlan
 from .collision import AttachedObject, CollisionModel
-from .estimate import ObjectEstimate
+from .estimate import ObjectEstimate, grid_subsample, placement_box
 from .grasps import GraspConfig, antipodal_grasps, gripper_boxes
 from .motion import MotionPlanner
 from .placement import Placement, placements
@@ -77,6 +77,9 @@ class PlannerConfig:
         A placing tool's approach must point at least this much down (-z component).
     view_height : float
         Height of the tool at the active-perception pose, above the handoff centre.
+    view_rises : tuple of float
+        When the turn there is in collision (a large U sweeps the bin's walls),
+        it is tried this much higher instead, in order (m).
     turn_steps : int
         Waypoints of the 180-degree turn.
     max_edges : int
@@ -98,6 +101,11 @@ class PlannerConfig:
     handoff_drop : float
         A placement after a handoff releases the object this much higher than
         others (the object may have slipped a little in the taker's fingers; m).
+    handoff_heights : tuple of float
+        Heights of the giver's tool above the handoff centre, tried in order (m).
+    below_from : float
+        From this height of the giver's tool above the handoff centre on, the taker
+        may also grasp from below (then turn the object over; m).
     release_rises : tuple of float
         When the last step of a descent into the region is blocked (a finger by
         the floor), the release is tried this much higher instead (m).
@@ -111,6 +119,7 @@ class PlannerConfig:
     suction_yaws: int = 4
     min_down: float = 0.5
     view_height: float = 0.05
+    view_rises: tuple[float, ...] = (0.08, 0.16)
     turn_steps: int = 8
     max_edges: int = 400
     suction_press: float = 0.0
@@ -120,6 +129,8 @@ class PlannerConfig:
     max_lift: float = 0.30
     shift_keep: float = 0.015
     handoff_drop: float = 0.01
+    handoff_heights: tuple[float, ...] = (0.10, 0.30)
+    below_from: float = 0.25
     release_rises: tuple[float, ...] = (0.01, 0.02)
 
 
@@ -571,11 +582,11 @@ class ManipulationPlanner:
         g_arm, s_arm = self.gripper_arm, self.suction_arm
         picks: dict[tuple[str, bool], list[_Pick]] = {}
 
-        def placeable(arm: str, T_obj_tool: np.ndarray) -> float | None:
+        def placeable(arm: str, T_obj_tool: np.ndarray, among=None) -> float | None:
             """How much the tool points down at its best placement; None if at none."""
             tool_spec = self.model.specs[arm].tool
             best = None
-            for pl in fits:
+            for pl in fits if among is None else among:
                 T = pl.T_world_obj @ T_obj_tool
                 if -T[2, 2] < self.config.min_down:
                     continue
@@ -584,13 +595,13 @@ class ManipulationPlanner:
                 best = max(-T[2, 2], best or -1.0)
             return best
 
-        def pick_list(tool: str, limit: int, for_place: bool) -> list[_Pick]:
+        def pick_list(tool: str, limit: int, for_place: bool, among=None) -> list[_Pick]:
             arm = g_arm if tool == "gripper" else s_arm
-            key = (tool, for_place)
+            key = (tool, for_place, among is not None)
             if key in picks:
                 return picks[key]
             found = picks[key] = []
-            keep = (lambda T_obj_tool: placeable(arm, T_obj_tool)) if for_place else None
+            keep = (lambda T_obj_tool: placeable(arm, T_obj_tool, among)) if for_place else None
             for T_obj_tool, T in self._pick_poses(est, tool, keep):
                 p = self._pick(est, arm, tool, T_obj_tool, T, q0[arm])
                 if p is not None:
@@ -602,9 +613,21 @@ class ManipulationPlanner:
         if not fits and est.complete:
             return TaskPlan(False, reason="no placement fits the object in any orientation")
 
+        # After active perception Ô shrinks towards what was seen: a gripper pick
+        # whose tool would point down at a placement of S's box is tried first
+        # (a suction pick goes to the other hand anyway).
+        seen = grid_subsample(est.surface, est.spacing)
+        likely = (
+            placements(replace(est, box=placement_box(seen, est.T_world_obj)), self.cell.region)
+            if len(seen) >= 4
+            else []
+        )
+
         def look_closer(why: str) -> TaskPlan | None:
-            for tool in ("gripper", "suction"):
-                for p in pick_list(tool, 3, False):
+            for tool, for_place in (("gripper", True), ("gripper", False), ("suction", False)):
+                if for_place and not likely:
+                    continue
+                for p in pick_list(tool, 3, for_place, likely if for_place else None):
                     ap = self._active_perception(est, p)
                     pick = self._as_pick(est, p, q0[p.arm]) if ap is not None else None
                     if pick is not None:
@@ -717,6 +740,15 @@ class ManipulationPlanner:
 
     # -------------------------------------------------- active perception
     def _active_perception(self, est: ObjectEstimate, p: _Pick) -> ActivePerception | None:
+        for rise in (0.0, *self.config.view_rises):
+            ap = self._active_perception_at(est, p, self.config.view_height + rise)
+            if ap is not None:
+                return ap
+        return None
+
+    def _active_perception_at(
+        self, est: ObjectEstimate, p: _Pick, height: float
+    ) -> ActivePerception | None:
         cfg = self.config
         view = np.asarray(self.cell.layout.handoff_center, dtype=np.float64)
         T_lift = _translate(p.T_world_tool, cfg.lift * _Z)
@@ -724,24 +756,27 @@ class ManipulationPlanner:
         centre = (est.T_world_obj @ np.append(est.box.T_world_box[:3, 3], 1.0))[:3]
         offset = T_lift[:3, 3] - (centre + cfg.lift * _Z)
         T_view = T_lift.copy()
-        T_view[:3, 3] = view + offset + cfg.view_height * _Z
-        q_view = self._ik(p.arm, T_view, p.q_lift)
-        if q_view is None:
-            return None
+        T_view[:3, 3] = view + offset + height * _Z
+        pivot = T_view[:3, 3] - offset
+
+        def turned(a: float) -> np.ndarray:
+            Rz = np.eye(4)
+            Rz[:3, :3] = rotation_about_axis(_Z, a)
+            return _translate(Rz, pivot - Rz[:3, :3] @ pivot) @ T_view
+
         attached = self._attached(p.arm, est, p.T_world_tool)
-        path = self._path(p.arm, p.q_lift, q_view, attached=attached)
-        if path is None:
-            return None
         shell = est.world_shell()
         T_tool_world = invert_transform(p.T_world_tool)
-        for sign in (1.0, -1.0):
+        # The half-turn starts at the lift's yaw, else a quarter turn back, so that
+        # the wrist has room for it.
+        for start, sign in ((0.0, 1.0), (0.0, -1.0), (-np.pi / 2, 1.0), (np.pi / 2, -1.0)):
+            q_view = self._ik(p.arm, turned(start), p.q_lift)
+            if q_view is None:
+                self._no("the active-perception view out of reach")
+                continue
             turn, q = [], q_view
             for k in range(0, cfg.turn_steps + 1):
-                a = sign * np.pi * k / cfg.turn_steps
-                Rz = np.eye(4)
-                Rz[:3, :3] = rotation_about_axis(_Z, a)
-                pivot = T_view[:3, 3] - offset
-                T_k = _translate(Rz, pivot - Rz[:3, :3] @ pivot) @ T_view
+                T_k = turned(start + sign * np.pi * k / cfg.turn_steps)
                 q_prev, q = q, (q_view if k == 0 else self._ik(p.arm, T_k, q))
                 # The object is tracked all along: the arm must not hide it, and the
                 # turn between waypoints must be free (and on one IK branch).
@@ -754,16 +789,21 @@ class ManipulationPlanner:
                     break
                 if k == 0:
                     continue
-                if np.max(np.abs(q - q_prev)) > 0.8 or not self.collision.segment_free(
-                    p.arm, q_prev, q, attached=attached
-                ):
+                if np.max(np.abs(q - q_prev)) > 0.8:
+                    self._no("the active-perception turn leaves the arm's IK branch")
+                    break
+                if not self.collision.segment_free(p.arm, q_prev, q, attached=attached):
                     self._no("the active-perception turn in collision")
                     break
                 turn.append(q)
-            if len(turn) == cfg.turn_steps:
-                return ActivePerception(
-                    p.arm, np.vstack([p.q_lift[None], path]), np.array(turn), sign * np.pi
-                )
+            if len(turn) < cfg.turn_steps:
+                continue
+            path = self._path(p.arm, p.q_lift, q_view, attached=attached)
+            if path is None:
+                continue
+            return ActivePerception(
+                p.arm, np.vstack([p.q_lift[None], path]), np.array(turn), sign * np.pi
+            )
         return None
 
     # ------------------------------------------------------------ handoff
@@ -774,10 +814,11 @@ class ManipulationPlanner:
         T_tool_obj = invert_transform(p.T_obj_tool)
         # Released higher: how the object sits in the taker's fingers is less sure.
         fits = [_raised(pl, cfg.handoff_drop) for pl in fits]
-        for yaw in np.linspace(0, 2 * np.pi, 4, endpoint=False):
+        poses = [(h, y) for h in cfg.handoff_heights for y in np.linspace(0, 2 * np.pi, 4, False)]
+        for height, yaw in poses:
             T_give = p.T_world_tool.copy()
             T_give[:3, :3] = rotation_about_axis(_Z, yaw) @ T_give[:3, :3]
-            T_give[:3, 3] = centre + np.array([0.0, 0.0, 0.10])
+            T_give[:3, 3] = centre + height * _Z
             q_give = self._ik(giver, T_give, p.q_lift)
             if q_give is None:
                 self._no("handoff pose out of the giver's reach")
@@ -790,7 +831,7 @@ class ManipulationPlanner:
             giver_path = self._path(giver, p.q_lift, q_give, attached=att_g)
             if giver_path is None:
                 continue
-            takes = self._pick_poses_in_hand(est_h, T_give)
+            takes = self._pick_poses_in_hand(est_h, T_give, height >= cfg.below_from)
             if not takes:
                 self._no("no gripper grasp of the object in the giver's hand")
             for T_obj_tool_r, T_take in takes:
@@ -864,17 +905,18 @@ class ManipulationPlanner:
         return None
 
     def _pick_poses_in_hand(
-        self, est: ObjectEstimate, T_world_giver: np.ndarray
+        self, est: ObjectEstimate, T_world_giver: np.ndarray, from_below: bool = False
     ) -> list[tuple[np.ndarray, np.ndarray]]:
         """Gripper grasps of an object held in the air, best first.
 
-        Not from below; ranked by quality plus twice the distance (m) of the grasp
-        centre from the giver's tool, so that the fingers keep clear of it.
+        Not from below unless ``from_below``; ranked by quality plus twice the
+        distance (m) of the grasp centre from the giver's tool, so that the fingers
+        keep clear of it.
         """
         scored = []
         for g in self._grasps_of(est):
             T = est.T_world_obj @ g.T_obj_tool
-            if T[2, 2] > 0.3:  # not from below
+            if T[2, 2] > 0.3 and not from_below:
                 continue
             centre = T[:3, 3] - 0.012 * T[:3, 2]
             away = np.linalg.norm(centre - T_world_giver[:3, 3])

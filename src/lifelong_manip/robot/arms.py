@@ -65,6 +65,15 @@ class SuctionTool:
         """Whether the tool can hold the orientation of ``T_world_tool (4, 4)``."""
         return self.approach_tilt(T_world_tool) <= self.tilt_limit + 1e-9
 
+    def solid_boxes(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Where the cup's body is, so no held object can be: ``[(T_tool_box (4, 4), half (3,))]``.
+
+        Tool frame; the body starts 3 mm behind the lip (a pressed bellows).
+        """
+        return [
+            _box_at((0.0, 0.0, -(self.length / 2 + 0.003)), (self.radius,) * 2 + (self.length / 2,))
+        ]
+
 
 @dataclass(frozen=True)
 class ParallelGripper:
@@ -90,6 +99,20 @@ class ParallelGripper:
     finger_depth: float = 0.02
     finger_links: tuple[str, str] = ("panda_leftfinger", "panda_rightfinger")
     links: tuple[str, ...] = ("panda_hand", "panda_leftfinger", "panda_rightfinger")
+
+    def solid_boxes(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Where the hand's palm is, so no held object can be: ``[(T_tool_box (4, 4), half (3,))]``.
+
+        Tool frame: the Panda hand behind the finger roots (the fingers, which
+        touch the object, are left out).
+        """
+        return [_box_at((0.0, 0.0, -0.085), (0.03, 0.10, 0.04))]
+
+
+def _box_at(centre, half) -> tuple[np.ndarray, np.ndarray]:
+    T = np.eye(4)
+    T[:3, 3] = centre
+    return T, np.asarray(half, dtype=np.float64)
 
 
 @dataclass(frozen=True)
