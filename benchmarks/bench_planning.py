@@ -38,7 +38,7 @@ from lifelong_manip.robot import RobotModel
 from lifelong_manip.sim.backend import SimRobot
 from lifelong_manip.sim.objects import builtin_object
 from lifelong_manip.sim.tasks import paper_protocol
-from lifelong_manip.sim.world import SimWorld
+from lifelong_manip.sim.world import VERDICT_SETTLE_STEPS, SimWorld
 
 
 def main() -> None:
@@ -92,7 +92,7 @@ def main() -> None:
         if plan.success and not args.no_execute:
             t = time.perf_counter()
             result = execute_plan(robot, plan, on_frame=lambda frame, state: None)  # 10 fps
-            world.settle()
+            world.settle(max_steps=VERDICT_SETTLE_STEPS)  # as the lifelong evaluation
             exec_s = time.perf_counter() - t
             verdict = world.judge.verdict()
             rec.update(

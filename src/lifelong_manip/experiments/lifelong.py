@@ -309,7 +309,7 @@ class _Job:
 def _run_job(job: _Job, queue=None) -> int:
     """Run one job's tasks in this process (a fresh simulator); returns tasks completed."""
     from ..sim.backend import SimRobot
-    from ..sim.world import SimWorld
+    from ..sim.world import VERDICT_SETTLE_STEPS, SimWorld
 
     options = job.options
     logging.basicConfig(level=logging.WARNING)
@@ -352,7 +352,7 @@ def _run_job(job: _Job, queue=None) -> int:
             render_before = world.render_s
             record = pipeline.run_task(index)
             record.times["rendering"] = world.render_s - render_before  # within the others
-            world.settle(max_steps=2400)  # up to 10 s of simulated time to come to rest
+            world.settle(max_steps=VERDICT_SETTLE_STEPS)
             verdict = world.judge.verdict()
             row = record.to_dict()
             row.update(

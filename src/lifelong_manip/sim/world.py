@@ -37,7 +37,11 @@ from .robot import DualArmRobot
 from .sensor import RGBDSensor
 from .tasks import Task
 
-__all__ = ["SimWorld"]
+__all__ = ["VERDICT_SETTLE_STEPS", "SimWorld"]
+
+#: Physics steps (at most; 10 s of simulated time) the evaluation lets a released
+#: object come to rest before the judge's verdict.
+VERDICT_SETTLE_STEPS = 2400
 
 logger = logging.getLogger(__name__)
 
