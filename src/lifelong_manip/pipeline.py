@@ -50,6 +50,7 @@ from .perception import find_table, segment_object
 from .planning import (
     ManipulationPlanner,
     ObjectEstimate,
+    Place,
     PlannerConfig,
     SuctionConfig,
     TaskPlan,
@@ -122,6 +123,10 @@ class PipelineConfig:
     area_margin : float
         The first view's unseen space is cut at the objects' area of the layout
         grown by this much (m), and at the static cell's boxes.
+    replan_shift, replan_turn_deg : float
+        Before a place, when the tracked hold differs from the planned one by
+        more than this (m, degrees: the grasp stopped short, the object slipped
+        at a handoff), the place is planned again from the hand.
     seed : int
         Seed of the pipeline's random generator.
     """
@@ -143,6 +148,8 @@ class PipelineConfig:
     max_occlusion: float = 0.15
     mask_dilate_px: int = 5
     area_margin: float = 0.0
+    replan_shift: float = 0.005
+    replan_turn_deg: float = 3.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -204,6 +211,8 @@ class TaskRecord:
         Frames captured, frames tracked while held, and those that failed.
     lost : str
         Why tracking lost the object ("" if never).
+    replanned : int
+        Places planned again from the hand (the hold was not the planned one).
     T_world_obj_final : list or None
         The estimate's last pose ``(4, 4)`` (for the evaluation's alignment).
     times : dict of str to float
@@ -237,6 +246,7 @@ class TaskRecord:
     tracked_frames: int = 0
     track_failures: int = 0
     lost: str = ""
+    replanned: int = 0
     T_world_obj_final: list | None = None
     times: dict[str, float] = field(default_factory=dict)
 
@@ -607,19 +617,31 @@ class LifelongPipeline:
                 self._progress(record.actions[-1] if record.actions else "pick", record.frames)
             return True
 
-        def run(plan: TaskPlan) -> None:
-            record.planned.extend(plan.kinds)
-            record.handoff |= "handoff" in plan.kinds
-            record.active_perception |= "active_perception" in plan.kinds
-            self._progress(plan.kinds[0] if plan.kinds else "execute", record.frames)
+        def execute(action) -> None:
             t0 = time.perf_counter()
             tracking_before = record.times.get("tracking", 0.0)
-            result = execute_plan(robot, plan, on_frame, cfg.fps, on_hold)
+            result = execute_plan(robot, TaskPlan(True, [action]), on_frame, cfg.fps, on_hold)
             spent = time.perf_counter() - t0 - (record.times.get("tracking", 0.0) - tracking_before)
             record.times["execution"] = record.times.get("execution", 0.0) + spent
             record.actions.extend(result.done)
             if not result.success:
                 raise _Failure(f"execution: {result.reason}")
+
+        def run(plan: TaskPlan) -> None:
+            record.planned.extend(plan.kinds)
+            record.handoff |= "handoff" in plan.kinds
+            record.active_perception |= "active_perception" in plan.kinds
+            self._progress(plan.kinds[0] if plan.kinds else "execute", record.frames)
+            actions = list(plan.actions)
+            i = 0
+            while i < len(actions):
+                execute(actions[i])
+                if i + 1 < len(actions) and isinstance(actions[i + 1], Place):
+                    rest = self._replan_place(record, timer, estimator, actions[i], lost[0])
+                    if rest is not None:
+                        actions[i + 1 :] = rest.actions
+                        record.handoff |= "handoff" in rest.kinds
+                i += 1
             if lost[0]:
                 record.lost = lost[0]
 
@@ -647,6 +669,38 @@ class LifelongPipeline:
                 raise _Failure(f"planning after active perception: {rest.reason}")
             run(rest)
         record.success = True
+
+    def _replan_place(self, record, timer, estimator, done, lost: str) -> TaskPlan | None:
+        """A place planned again from the hand when the tracked hold is not the planned one.
+
+        ``done`` is the action just carried out (a ``Pick`` or a ``Handoff``, whose
+        ``T_obj_tool`` was planned). None: keep the planned place (the hold is as
+        planned, tracking lost the object, or no place can be planned from here).
+        """
+        cfg, model = self.config, self.robot.model
+        planned = getattr(done, "T_obj_tool", None)
+        arm = getattr(done, "taker", None) or getattr(done, "arm", None)
+        if planned is None or arm is None or lost:
+            return None
+        est: ObjectEstimate = estimator.estimate()
+        state = self.robot.joint_states()
+        T_obj_tool = invert_transform(est.T_world_obj) @ model.tool_pose(arm, state.joints[arm])
+        d = invert_transform(np.asarray(planned)) @ T_obj_tool
+        turn = np.degrees(np.arccos(np.clip((np.trace(d[:3, :3]) - 1) / 2, -1.0, 1.0)))
+        if np.linalg.norm(d[:3, 3]) <= cfg.replan_shift and turn <= cfg.replan_turn_deg:
+            return None
+        with timer("planning"):
+            rest = self.planner.plan_held(est, arm, T_obj_tool, state)
+        logger.info(
+            "the hold is %.1f mm, %.1f deg from the plan: %s",
+            1000 * np.linalg.norm(d[:3, 3]),
+            turn,
+            rest if rest.success else "the planned place is kept",
+        )
+        if not rest.success:
+            return None
+        record.replanned += 1
+        return rest
 
     # ------------------------------------------------------------ features
     def _features(self, recognizer: Recognizer, rgb, mask, depth, frame) -> np.ndarray:

@@ -614,8 +614,9 @@ class ManipulationPlanner:
             return TaskPlan(False, reason="no placement fits the object in any orientation")
 
         # After active perception Ô shrinks towards what was seen: a gripper pick
-        # whose tool would point down at a placement of S's box is tried first
-        # (a suction pick goes to the other hand anyway).
+        # whose tool would point down at a placement of S's box is tried first,
+        # then a suction pick (the other hand takes it as the placement needs),
+        # then any gripper pick.
         seen = grid_subsample(est.surface, est.spacing)
         likely = (
             placements(replace(est, box=placement_box(seen, est.T_world_obj)), self.cell.region)
@@ -624,7 +625,7 @@ class ManipulationPlanner:
         )
 
         def look_closer(why: str) -> TaskPlan | None:
-            for tool, for_place in (("gripper", True), ("gripper", False), ("suction", False)):
+            for tool, for_place in (("gripper", True), ("suction", False), ("gripper", False)):
                 if for_place and not likely:
                     continue
                 for p in pick_list(tool, 3, for_place, likely if for_place else None):
