@@ -4,17 +4,21 @@ Given the object estimate Ô = S ∪ U (:class:`~lifelong_manip.planning.estimat
 and the target region, :meth:`ManipulationPlanner.plan` decides:
 
 1. If no orientation of Ô's box fits the region (:func:`placements`) and part
-   of the object is unseen, **active perception**: pick the object (gripper
-   first, else suction), bring it in front of the camera and turn it 180
-   degrees about z; the caller tracks and fuses along the way and plans again
-   with the new estimate (``replan_after``).
+   of the object is unseen, **active perception**: pick the object (a gripper
+   grasp that suits a placement of the seen surface's box, else suction, whose
+   handoff can choose the gripper's grasp, else any gripper grasp), bring it in
+   front of the camera and turn it 180 degrees about z (from a quarter turn back
+   when the wrist needs the room, higher when the turn would sweep U into the
+   bin); the caller tracks and fuses along the way and plans again with the new
+   estimate (``replan_after``, :meth:`ManipulationPlanner.plan_held`).
 2. Else a **gripper** pick whose grasp also allows a placement the gripper arm
    reaches (the paper prefers the two-finger gripper: the suction tool's
    orientation is limited).
 3. Else a **suction** pick whose cup pose at a placement the suction arm reaches
    within its tilt limit.
 4. Else, if a suction pick exists, a **handoff** to the gripper arm in the handoff
-   zone, then a gripper placement.
+   zone (higher up, the gripper may take the object from below and turn it
+   over), then a gripper placement.
 5. Else, if part of the object is unseen, **active perception** as in 1: what
    stands in the way may be U, the unseen part (ours; the paper looks closer
    only when nothing fits).
