@@ -159,8 +159,13 @@ def execute_plan(
             elif isinstance(action, Handoff):
                 run.move(action.giver, action.giver_path, "to the handoff zone")
                 run.move(action.taker, action.taker_approach, "taker's approach")
-                run.move(action.taker, action.taker_descend, "taker's grasp")
-                run.grab(action.taker, _tool_of(robot, action.taker))
+                # A guarded move, as at a pick: the fingers may meet the object a
+                # little early; the gripper then says whether it holds.
+                stopped = run.move(action.taker, action.taker_descend, "taker's grasp", True)
+                try:
+                    run.grab(action.taker, _tool_of(robot, action.taker))
+                except _Failed as failure:
+                    raise _Failed(f"{failure} (taker's grasp: {stopped or 'reached'})") from None
                 run.release(action.giver, _tool_of(robot, action.giver))
                 run.move(action.giver, action.giver_retreat, "giver's retreat")
                 run.move(action.taker, action.taker_retreat, "taker's retreat")
