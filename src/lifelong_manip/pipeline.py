@@ -50,6 +50,7 @@ from .perception import find_table, segment_object
 from .planning import (
     ManipulationPlanner,
     ObjectEstimate,
+    Pick,
     Place,
     PlannerConfig,
     SuctionConfig,
@@ -127,6 +128,10 @@ class PipelineConfig:
         Before a place, when the tracked hold differs from the planned one by
         more than this (m, degrees: the grasp stopped short, the object slipped
         at a handoff), the place is planned again from the hand.
+    grasp_retries : int
+        A pick that leaves nothing in the tool (the fingers closed on nothing,
+        no seal) backs off and the task starts again from a new view, at most
+        this many times.
     seed : int
         Seed of the pipeline's random generator.
     """
@@ -150,6 +155,7 @@ class PipelineConfig:
     area_margin: float = 0.0
     replan_shift: float = 0.005
     replan_turn_deg: float = 3.0
+    grasp_retries: int = 1
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -213,6 +219,8 @@ class TaskRecord:
         Why tracking lost the object ("" if never).
     replanned : int
         Places planned again from the hand (the hold was not the planned one).
+    retries : int
+        Missed picks after which the task started again from a new view.
     T_world_obj_final : list or None
         The estimate's last pose ``(4, 4)`` (for the evaluation's alignment).
     times : dict of str to float
@@ -247,6 +255,7 @@ class TaskRecord:
     track_failures: int = 0
     lost: str = ""
     replanned: int = 0
+    retries: int = 0
     T_world_obj_final: list | None = None
     times: dict[str, float] = field(default_factory=dict)
 
@@ -257,6 +266,10 @@ class TaskRecord:
 
 class _Failure(Exception):
     pass
+
+
+class _Retry(Exception):
+    """A pick missed and the arm backed off: the object is still on the table."""
 
 
 class _Timer:
@@ -400,7 +413,13 @@ class LifelongPipeline:
         record = TaskRecord(task=int(index), system=self.config.system, robot=self.name)
         timer = _Timer(record.times)
         try:
-            self._run(record, timer)
+            for attempt in range(1 + self.config.grasp_retries):
+                try:
+                    self._run(record, timer, retry=attempt < self.config.grasp_retries)
+                    break
+                except _Retry as missed:
+                    record.retries += 1
+                    logger.info("task %d: %s; the arm backed off, looking again", index, missed)
         except _Failure as failure:
             record.success = False
             record.reason = str(failure)
@@ -437,7 +456,7 @@ class LifelongPipeline:
             return OccupancyEstimator(self.rng)
         return TSDFEstimator(self.rng, cfg.tsdf, cfg.tracker)
 
-    def _run(self, record: TaskRecord, timer: _Timer) -> None:
+    def _run(self, record: TaskRecord, timer: _Timer, retry: bool = False) -> None:
         cfg = self.config
         self._progress("perceive")
         frame, mask, table, robot_mask = self._perceive(timer)
@@ -492,7 +511,7 @@ class LifelongPipeline:
                     self._remember(record, estimator, recognizer, features, views)
 
         try:
-            self._plan_and_execute(record, timer, estimator, views)
+            self._plan_and_execute(record, timer, estimator, views, retry)
         except _Failure:
             finish()
             raise
@@ -574,7 +593,9 @@ class LifelongPipeline:
             return T_world_obj
         return result.T_world_obj
 
-    def _plan_and_execute(self, record, timer, estimator: ObjectEstimator, views) -> None:
+    def _plan_and_execute(
+        self, record, timer, estimator: ObjectEstimator, views, retry: bool = False
+    ) -> None:
         robot, model, cfg = self.robot, self.robot.model, self.config
         holder: list[str | None] = [None]
         lost: list[str] = [""]
@@ -625,6 +646,9 @@ class LifelongPipeline:
             record.times["execution"] = record.times.get("execution", 0.0) + spent
             record.actions.extend(result.done)
             if not result.success:
+                if retry and isinstance(action, Pick) and holder[0] is None:
+                    self._back_off(action)
+                    raise _Retry(f"execution: {result.reason}")
                 raise _Failure(f"execution: {result.reason}")
 
         def run(plan: TaskPlan) -> None:
@@ -669,6 +693,18 @@ class LifelongPipeline:
                 raise _Failure(f"planning after active perception: {rest.reason}")
             run(rest)
         record.success = True
+
+    def _back_off(self, pick: Pick) -> None:
+        """After a missed pick: let go, and back the arm out along its approach and home."""
+        robot = self.robot
+        off = robot.open_gripper() if pick.tool == "gripper" else robot.suction_off()
+        if not off.success:
+            raise _Failure(f"execution: backing off after a missed pick: {off.reason}")
+        home = self.planner.home[pick.arm][None]
+        path = np.vstack([pick.descend[::-1], pick.approach[::-1], home])
+        moved = robot.follow_path(pick.arm, path, None, self.config.fps)
+        if not moved.success:
+            raise _Failure(f"execution: backing off after a missed pick: {moved.reason}")
 
     def _replan_place(self, record, timer, estimator, done, lost: str) -> TaskPlan | None:
         """A place planned again from the hand when the tracked hold is not the planned one.

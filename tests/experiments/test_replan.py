@@ -81,3 +81,39 @@ def test_no_replan_from_a_lost_track():
     pipe, planner, pick, record, est = _setup((0.0, 0.0, 0.012))
     assert pipe._replan_place(record, _Timer(record.times), est, pick, "the object left") is None
     assert planner.calls == []
+
+
+class _Arm:
+    """Records what the pipeline asks of the robot when it backs off."""
+
+    def __init__(self):
+        self.calls = []
+
+    def open_gripper(self):
+        from lifelong_manip.robot import ActionResult
+
+        self.calls.append("open")
+        return ActionResult(True)
+
+    def follow_path(self, arm, path, on_frame=None, fps=10.0):
+        from lifelong_manip.robot import MotionResult
+
+        self.calls.append((arm, np.asarray(path)))
+        return MotionResult(True)
+
+
+def test_a_missed_pick_lets_go_and_backs_out_along_its_approach_to_home():
+    class _P:
+        home = {"right": np.full(7, 9.0)}
+
+    robot = _Arm()
+    pipe = LifelongPipeline.__new__(LifelongPipeline)
+    pipe.robot, pipe.planner, pipe.config = robot, _P(), PipelineConfig(system="no_reuse")
+    approach = np.array([[1.0] * 7, [2.0] * 7])
+    descend = np.array([[3.0] * 7, [4.0] * 7])
+    pick = Pick("right", "gripper", np.eye(4), np.eye(4), approach, descend, np.zeros((1, 7)))
+    pipe._back_off(pick)
+    assert robot.calls[0] == "open"
+    arm, path = robot.calls[1]
+    assert arm == "right"
+    np.testing.assert_array_equal(path[:, 0], [4.0, 3.0, 2.0, 1.0, 9.0])
