@@ -176,3 +176,20 @@ def test_a_planned_path_executes_in_simulation_without_contacts(planner):
             assert result.success, result.reason
             q = goal
         assert world.judge.unexpected_contacts == []
+
+
+def test_a_path_found_within_the_budget_is_kept_when_shortcutting_exceeds_it(planner):
+    arm = "left"
+    home = np.array(planner.model.specs[arm].home)
+    a = planner.inverse_kinematics(arm, _top_down((0.40, 0.12, 0.25)), q_seed=home)
+    b = planner.inverse_kinematics(arm, _top_down((0.55, -0.10, 0.25)), q_seed=home)
+    mid = planner.model.tool_pose(arm, (a + b) / 2)[:3, 3]
+    d = np.random.default_rng(1).normal(size=(300, 3))
+    wall = mid + 0.04 * d / np.linalg.norm(d, axis=1, keepdims=True)
+    full = planner.plan(arm, a, b, obstacles=wall, shortcut=False)
+    if not full.success:
+        pytest.skip("no path around the wall on this roadmap")
+    # Just enough segment checks for the search, none to spare for the shortcut.
+    plan = planner.plan(arm, a, b, obstacles=wall, max_edges=full.edges_checked)
+    assert plan.success, plan.reason
+    _check_plan(planner, arm, a, b, plan, obstacles=wall)

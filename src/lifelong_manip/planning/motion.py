@@ -334,7 +334,10 @@ class MotionPlanner:
             return plan
         waypoints = nodes[path]
         if shortcut:
-            waypoints = self._shortcut(waypoints, seg)
+            try:
+                waypoints = self._shortcut(waypoints, seg)
+            except _OutOfBudget:
+                pass  # the path found is valid as it is, only longer
         elapsed = time.perf_counter() - t0
         logger.debug(
             "plan of arm %s: %d waypoints, %d segments checked, %d searches, %.1f ms",
