@@ -213,31 +213,26 @@ def bench_ompl(model, cm, camera, arm, seconds):
     return {"ompl_prmstar_s": grown, "ompl_prmstar_nodes": int(data.numVertices())}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--nodes", type=int, default=1500, help="random nodes per arm")
-    parser.add_argument("--states", type=int, default=10000, help="states for the exact peer")
-    parser.add_argument("--queries", type=int, default=60, help="lazy A* queries (both arms)")
-    parser.add_argument("--ompl-s", type=float, default=20.0, help="seconds to grow OMPL PRMstar")
-    parser.add_argument("--quick", action="store_true", help="small sizes, for a smoke run")
-    parser.add_argument("--cache", type=Path, help="keep the roadmaps here (default: a temp dir)")
-    args = parser.parse_args()
-    if args.quick:
-        args.nodes, args.states, args.queries, args.ompl_s = 200, 400, 10, 3.0
+def motion_figures(
+    nodes: int = 1500,
+    states: int = 10000,
+    queries: int = 60,
+    ompl_s: float = 20.0,
+    cache: Path | None = None,
+) -> dict:
+    """The motion-planning figures (roadmaps, checks, queries, the exact and OMPL peers)."""
     rng = np.random.default_rng(0)
-    cpu = cpu_model()
-    print(f"CPU: {cpu}")
     model = RobotModel()
     cell = StaticCell.from_layout()
     camera = default_camera()
     t = time.perf_counter()
     cm = CollisionModel(model, cell)
     collision_model_s = time.perf_counter() - t
-    config = RoadmapConfig(n_nodes=args.nodes)
-    figures: dict = {"cpu": cpu, "collision_model_s": collision_model_s}
+    config = RoadmapConfig(n_nodes=nodes)
+    figures: dict = {"cpu": cpu_model(), "collision_model_s": collision_model_s}
     figures["spheres"] = {a: int(len(s.radii)) for a, s in cm.spheres.items()}
     with tempfile.TemporaryDirectory() as tmp:
-        cache = args.cache or Path(tmp)
+        cache = cache or Path(tmp)
         t = time.perf_counter()
         roadmaps = {a: load_or_build(model, cm, camera, a, config, cache) for a in model.arm_names}
         figures["roadmap_build_s"] = time.perf_counter() - t
@@ -251,11 +246,28 @@ def main() -> None:
         figures["roadmap_cached_s"] = time.perf_counter() - t
         planner = MotionPlanner(model, cell, camera, cache_dir=cache, config=config, collision=cm)
         figures.update(bench_check(model, cm, rng))
-        figures.update(bench_queries(planner, rng, args.queries))
-        figures.update(bench_exact(model, cm, args.states, rng))
-        ompl_s = min(args.ompl_s, figures["roadmap_build_s"] / 2)
-        figures.update(bench_ompl(model, cm, camera, "right", ompl_s))
+        figures.update(bench_queries(planner, rng, queries))
+        figures.update(bench_exact(model, cm, states, rng))
+        figures.update(
+            bench_ompl(model, cm, camera, "right", min(ompl_s, figures["roadmap_build_s"] / 2))
+        )
     figures["roadmap"] = "own PRM* (k-nearest rule, numba-batched edge checks)"
+    return figures
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--nodes", type=int, default=1500, help="random nodes per arm")
+    parser.add_argument("--states", type=int, default=10000, help="states for the exact peer")
+    parser.add_argument("--queries", type=int, default=60, help="lazy A* queries (both arms)")
+    parser.add_argument("--ompl-s", type=float, default=20.0, help="seconds to grow OMPL PRMstar")
+    parser.add_argument("--quick", action="store_true", help="small sizes, for a smoke run")
+    parser.add_argument("--cache", type=Path, help="keep the roadmaps here (default: a temp dir)")
+    args = parser.parse_args()
+    if args.quick:
+        args.nodes, args.states, args.queries, args.ompl_s = 200, 400, 10, 3.0
+    print(f"CPU: {cpu_model()}")
+    figures = motion_figures(args.nodes, args.states, args.queries, args.ompl_s, args.cache)
     rows = [
         ("collision model (sphere fit)", f"{figures['collision_model_s']:.2f} s"),
         ("spheres per arm", str(figures["spheres"])),

@@ -1,7 +1,7 @@
 """Planning figures on the paper's 55 tasks with the true mesh as the estimate.
 
 Usage: python benchmarks/bench_planning.py [--tasks 55] [--seed 0] [--no-execute]
-       [--cache DIR] [--out tasks.jsonl]
+       [--cache DIR] [--out tasks.jsonl] [--no-motion]
 
 - ``plan_success``: the fraction of the tasks of ``paper_protocol(seed)`` for which
   the planner finds a complete plan when Ô is the object's true mesh at its true
@@ -13,8 +13,11 @@ Usage: python benchmarks/bench_planning.py [--tasks 55] [--seed 0] [--no-execute
   median wall time of one execution, frames included.
 - ``active_perception``, ``handoff``: how many plans needed each, with the reasons
   in the table.
-- The motion-planning figures (roadmaps, collision checks, lazy A* queries) are
-  ``benchmarks/bench_motion.py``'s; they are merged in when ``--motion`` is given.
+- The motion-planning figures (``roadmap_build_s``, ``roadmap_nodes``,
+  ``roadmap_cached_s``, ``check_us``, ``query_ms``, ``missed_collisions`` against
+  the exact check on 10,000 random states, ...) are ``benchmarks/bench_motion.py``'s,
+  measured first in the same run and merged into the JSON line (``--no-motion``
+  skips them).
 
 The simulator's truth (the mesh, the pose, the judge) is read here, by the
 evaluation, never by the planner's own code. The last line is one JSON object.
@@ -33,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from _common import cpu_model  # benchmarks/ is on sys.path when run as a script
+from bench_motion import motion_figures
 from lifelong_manip.planning import ManipulationPlanner, MotionPlanner, ObjectEstimate, execute_plan
 from lifelong_manip.robot import RobotModel
 from lifelong_manip.sim.backend import SimRobot
@@ -49,7 +53,9 @@ def main() -> None:
     ap.add_argument("--cache", type=Path, default=None, help="roadmap cache folder")
     ap.add_argument("--out", type=Path, default=None, help="per-task records (JSON lines)")
     ap.add_argument("--only", type=int, nargs="*", default=None, help="run these task indices")
+    ap.add_argument("--no-motion", action="store_true", help="skip bench_motion's figures")
     args = ap.parse_args()
+    motion_fig = {} if args.no_motion else motion_figures()
     logging.basicConfig(level=logging.WARNING)
 
     world = SimWorld()
@@ -129,6 +135,11 @@ def main() -> None:
         "handoff": kinds.get("handoff", 0),
         "roadmaps_ready_s": roadmaps_s,
     }
+    keep = ("roadmap_build_s", "roadmap_nodes", "roadmap_cached_s", "check_us", "query_ms")
+    fig.update(
+        {k: motion_fig[k] for k in (*keep, "missed_collisions", "exact_states") if k in motion_fig}
+    )
+    fig["cpu"] = cpu_model()
     print("why active perception or no plan:", dict(reasons))
     for key, value in fig.items():
         print(f"  {key:18s} {value}")
