@@ -16,7 +16,7 @@ from lifelong_manip.sim.tasks import Task
 from lifelong_manip.sim.world import SimWorld
 from lifelong_manip.tsdf.scene import SceneTSDF
 
-FAST = ParticleFilterConfig(n_particles=300, n_iterations=30)
+FAST = ParticleFilterConfig(n_particles=400, n_iterations=40)
 ONCE = ParticleFilterConfig(n_particles=300, n_iterations=30, n_restarts=0)
 
 
