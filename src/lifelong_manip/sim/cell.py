@@ -49,25 +49,11 @@ def _create(boxes: list[CellBox], client: int) -> int:
     return body
 
 
-#: Half the side of the floor's visible square around the cell (m).
-FLOOR_HALF_SIZE = 8.0
-
-
 def build_cell(cell: StaticCell, client: int) -> dict[str, int]:
     """Create the cell's static bodies and the floor; returns body ids by name."""
     bodies = {name: _create(cell.boxes_of(name), client) for name in cell.body_names()}
     floor = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=client)
-    # The floor is seen too, as a room's floor is: a ray that misses the table
-    # ends on it (a valid depth that carves free space), not in an empty sky.
-    look = p.createVisualShape(
-        p.GEOM_BOX,
-        halfExtents=[FLOOR_HALF_SIZE, FLOOR_HALF_SIZE, 0.005],
-        visualFramePosition=[0, 0, -0.005],
-        rgbaColor=[0.42, 0.42, 0.45, 1.0],
-        physicsClientId=client,
-    )
     bodies["floor"] = p.createMultiBody(
-        0, floor, look, basePosition=[0, 0, cell.floor_z], physicsClientId=client
+        0, floor, -1, basePosition=[0, 0, cell.floor_z], physicsClientId=client
     )
-    p.changeVisualShape(bodies["floor"], -1, specularColor=[0.0, 0.0, 0.0], physicsClientId=client)
     return bodies
