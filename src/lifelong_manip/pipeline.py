@@ -48,6 +48,7 @@ from .geometry.se3 import invert_transform
 from .memory import ObjectMemory
 from .perception import find_table, segment_object
 from .planning import (
+    Handoff,
     ManipulationPlanner,
     ObjectEstimate,
     Pick,
@@ -714,10 +715,10 @@ class LifelongPipeline:
         planned, tracking lost the object, or no place can be planned from here).
         """
         cfg, model = self.config, self.robot.model
-        planned = getattr(done, "T_obj_tool", None)
-        arm = getattr(done, "taker", None) or getattr(done, "arm", None)
-        if planned is None or arm is None or lost:
+        if lost or not isinstance(done, Pick | Handoff):
             return None
+        planned = done.T_obj_tool
+        arm = done.taker if isinstance(done, Handoff) else done.arm
         est: ObjectEstimate = estimator.estimate()
         state = self.robot.joint_states()
         T_obj_tool = invert_transform(est.T_world_obj) @ model.tool_pose(arm, state.joints[arm])
