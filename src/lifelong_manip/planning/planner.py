@@ -621,14 +621,13 @@ class ManipulationPlanner:
         # whose tool would point down at a placement of S's box is tried first,
         # then a suction pick (the other hand takes it as the placement needs),
         # then any gripper pick.
-        seen = grid_subsample(est.surface, est.spacing)
-        likely = (
-            placements(replace(est, box=placement_box(seen, est.T_world_obj)), self.cell.region)
-            if len(seen) >= 4
-            else []
-        )
-
         def look_closer(why: str) -> TaskPlan | None:
+            seen = grid_subsample(est.surface, est.spacing)
+            likely = []
+            if len(seen) >= 4:
+                likely = placements(
+                    replace(est, box=placement_box(seen, est.T_world_obj)), self.cell.region
+                )
             for tool, for_place in (("gripper", True), ("suction", False), ("gripper", False)):
                 if for_place and not likely:
                     continue
