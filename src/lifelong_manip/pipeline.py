@@ -57,6 +57,7 @@ from .planning import (
     SuctionConfig,
     TaskPlan,
     execute_plan,
+    let_go,
 )
 from .pose import (
     ParticleFilter,
@@ -126,13 +127,17 @@ class PipelineConfig:
         The first view's unseen space is cut at the objects' area of the layout
         grown by this much (m), and at the static cell's boxes.
     replan_shift, replan_turn_deg : float
-        Before a place, when the tracked hold differs from the planned one by
-        more than this (m, degrees: the grasp stopped short, the object slipped
-        at a handoff), the place is planned again from the hand.
+        Before a place or a handoff, when the tracked hold differs from the
+        planned one by more than this (m, degrees: the grasp stopped short, the
+        object slipped at a handoff), the rest is planned again from the hand.
     grasp_retries : int
         A pick that leaves nothing in the tool (the fingers closed on nothing,
         no seal) backs off and the task starts again from a new view, at most
         this many times.
+    handoff_retries : int
+        A handoff whose taker closes on nothing while the giver still holds the
+        object: the taker backs off and the rest is planned again from the
+        giver's hand, at most this many times per task.
     seed : int
         Seed of the pipeline's random generator.
     """
@@ -157,6 +162,7 @@ class PipelineConfig:
     replan_shift: float = 0.005
     replan_turn_deg: float = 3.0
     grasp_retries: int = 1
+    handoff_retries: int = 1
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -219,9 +225,12 @@ class TaskRecord:
     lost : str
         Why tracking lost the object ("" if never).
     replanned : int
-        Places planned again from the hand (the hold was not the planned one).
+        Times the rest of the task was planned again from the hand (the hold
+        was not the planned one, or a handoff missed).
     retries : int
         Missed picks after which the task started again from a new view.
+    handoff_retries : int
+        Missed handoffs after which the taker backed off.
     T_world_obj_final : list or None
         The estimate's last pose ``(4, 4)`` (for the evaluation's alignment).
     times : dict of str to float
@@ -257,6 +266,7 @@ class TaskRecord:
     lost: str = ""
     replanned: int = 0
     retries: int = 0
+    handoff_retries: int = 0
     T_world_obj_final: list | None = None
     times: dict[str, float] = field(default_factory=dict)
 
@@ -648,9 +658,26 @@ class LifelongPipeline:
             record.actions.extend(result.done)
             if not result.success:
                 if retry and isinstance(action, Pick) and holder[0] is None:
-                    self._back_off(action)
+                    self._back_off(action.arm, action.descend, action.approach, "pick")
                     raise _Retry(f"execution: {result.reason}")
+                if (
+                    isinstance(action, Handoff)
+                    and holder[0] == action.giver
+                    and not lost[0]
+                    and record.handoff_retries < cfg.handoff_retries
+                ):
+                    # The taker closed on nothing; the giver still holds the
+                    # object, so the taker backs off and the rest is planned
+                    # again from the giver's hand.
+                    self._back_off(
+                        action.taker, action.taker_descend, action.taker_approach, "handoff"
+                    )
+                    record.handoff_retries += 1
+                    return self._replan_from_hand(
+                        record, timer, estimator, action.giver, None, result.reason
+                    )
                 raise _Failure(f"execution: {result.reason}")
+            return None
 
         def run(plan: TaskPlan) -> None:
             record.planned.extend(plan.kinds)
@@ -660,12 +687,17 @@ class LifelongPipeline:
             actions = list(plan.actions)
             i = 0
             while i < len(actions):
-                execute(actions[i])
-                if i + 1 < len(actions) and isinstance(actions[i + 1], Place):
-                    rest = self._replan_place(record, timer, estimator, actions[i], lost[0])
+                again = execute(actions[i])
+                if again is not None:
+                    # A missed handoff: the rest of the task as planned again.
+                    actions[i:] = again.actions
+                    record.planned.extend(again.kinds)
+                    continue
+                if i + 1 < len(actions) and isinstance(actions[i + 1], Place | Handoff):
+                    rest = self._replan_held(record, timer, estimator, actions[i], lost[0])
                     if rest is not None:
                         actions[i + 1 :] = rest.actions
-                        record.handoff |= "handoff" in rest.kinds
+                        record.handoff = "handoff" in record.actions or "handoff" in rest.kinds
                 i += 1
             if lost[0]:
                 record.lost = lost[0]
@@ -695,47 +727,57 @@ class LifelongPipeline:
             run(rest)
         record.success = True
 
-    def _back_off(self, pick: Pick) -> None:
-        """After a missed pick: let go, and back the arm out along its approach and home."""
+    def _back_off(self, arm: str, descend: np.ndarray, approach: np.ndarray, what: str) -> None:
+        """After a missed grasp: let go, back the arm out along its approach, and home."""
         robot = self.robot
-        off = robot.open_gripper() if pick.tool == "gripper" else robot.suction_off()
+        off = let_go(robot, arm)
         if not off.success:
-            raise _Failure(f"execution: backing off after a missed pick: {off.reason}")
-        home = self.planner.home[pick.arm][None]
-        path = np.vstack([pick.descend[::-1], pick.approach[::-1], home])
-        moved = robot.follow_path(pick.arm, path, None, self.config.fps)
+            raise _Failure(f"execution: backing off after a missed {what}: {off.reason}")
+        home = self.planner.home[arm][None]
+        path = np.vstack([np.asarray(descend)[::-1], np.asarray(approach)[::-1], home])
+        moved = robot.follow_path(arm, path, None, self.config.fps)
         if not moved.success:
-            raise _Failure(f"execution: backing off after a missed pick: {moved.reason}")
+            raise _Failure(f"execution: backing off after a missed {what}: {moved.reason}")
 
-    def _replan_place(self, record, timer, estimator, done, lost: str) -> TaskPlan | None:
-        """A place planned again from the hand when the tracked hold is not the planned one.
+    def _replan_held(self, record, timer, estimator, done, lost: str) -> TaskPlan | None:
+        """The rest planned again from the hand when the tracked hold is not the planned one.
 
         ``done`` is the action just carried out (a ``Pick`` or a ``Handoff``, whose
-        ``T_obj_tool`` was planned). None: keep the planned place (the hold is as
-        planned, tracking lost the object, or no place can be planned from here).
+        ``T_obj_tool`` was planned) and a place or a handoff follows. None: keep
+        the plan (the hold is as planned, tracking lost the object, or nothing
+        can be planned from here).
         """
-        cfg, model = self.config, self.robot.model
+        cfg = self.config
         if lost or not isinstance(done, Pick | Handoff):
             return None
-        planned = done.T_obj_tool
         arm = done.taker if isinstance(done, Handoff) else done.arm
-        est: ObjectEstimate = estimator.estimate()
-        state = self.robot.joint_states()
-        T_obj_tool = invert_transform(est.T_world_obj) @ model.tool_pose(arm, state.joints[arm])
-        d = invert_transform(np.asarray(planned)) @ T_obj_tool
+        T_obj_tool = self._hold(estimator, arm)[1]
+        d = invert_transform(np.asarray(done.T_obj_tool)) @ T_obj_tool
         turn = np.degrees(np.arccos(np.clip((np.trace(d[:3, :3]) - 1) / 2, -1.0, 1.0)))
         if np.linalg.norm(d[:3, 3]) <= cfg.replan_shift and turn <= cfg.replan_turn_deg:
             return None
-        with timer("planning"):
-            rest = self.planner.plan_held(est, arm, T_obj_tool, state)
-        logger.info(
-            "the hold is %.1f mm, %.1f deg from the plan: %s",
-            1000 * np.linalg.norm(d[:3, 3]),
-            turn,
-            rest if rest.success else "the planned place is kept",
-        )
-        if not rest.success:
+        why = f"the hold is {1000 * np.linalg.norm(d[:3, 3]):.1f} mm, {turn:.1f} deg from the plan"
+        try:
+            return self._replan_from_hand(record, timer, estimator, arm, done, why)
+        except _Failure:
+            logger.info("%s: the planned rest is kept", why)
             return None
+
+    def _hold(self, estimator, arm: str) -> tuple[ObjectEstimate, np.ndarray]:
+        """The estimate now and the tool's pose in its object frame ``(4, 4)``."""
+        est: ObjectEstimate = estimator.estimate()
+        state = self.robot.joint_states()
+        T_tool = self.robot.model.tool_pose(arm, state.joints[arm])
+        return est, invert_transform(est.T_world_obj) @ T_tool
+
+    def _replan_from_hand(self, record, timer, estimator, arm: str, done, why: str) -> TaskPlan:
+        """Plan the rest of the task for the object held by ``arm``; raise when none."""
+        with timer("planning"):
+            est, T_obj_tool = self._hold(estimator, arm)
+            rest = self.planner.plan_held(est, arm, T_obj_tool, self.robot.joint_states())
+        logger.info("%s: %s", why, rest if rest.success else rest.reason)
+        if not rest.success:
+            raise _Failure(f"planning again from the hand ({why}): {rest.reason}")
         record.replanned += 1
         return rest
 

@@ -1,4 +1,4 @@
-"""Before a place, a hold that is not the planned one is planned again from the hand."""
+"""A hold that is not the planned one, or a missed handoff, is planned again from the hand."""
 
 from __future__ import annotations
 
@@ -6,13 +6,21 @@ import numpy as np
 import trimesh
 
 from lifelong_manip.pipeline import LifelongPipeline, PipelineConfig, TaskRecord, _Timer
-from lifelong_manip.planning import ObjectEstimate, Pick, Place, TaskPlan
-from lifelong_manip.robot import RobotState
+from lifelong_manip.planning import Handoff, ObjectEstimate, Pick, Place, TaskPlan
+from lifelong_manip.robot import ActionResult, MotionResult, RobotState
+from lifelong_manip.robot.arms import ParallelGripper, SuctionTool
+
+
+class _Spec:
+    def __init__(self, tool):
+        self.tool = tool
 
 
 class _Model:
-    def __init__(self, T_world_tool):
-        self.T_world_tool = T_world_tool
+    specs = {"right": _Spec(ParallelGripper()), "left": _Spec(SuctionTool())}
+
+    def __init__(self, T_world_tool=None):
+        self.T_world_tool = np.eye(4) if T_world_tool is None else T_world_tool
 
     def tool_pose(self, arm, q):
         return self.T_world_tool
@@ -63,13 +71,13 @@ def _setup(tool_offset):
 
 def test_a_hold_as_planned_keeps_the_planned_place():
     pipe, planner, pick, record, est = _setup((0.002, 0.0, 0.0))
-    assert pipe._replan_place(record, _Timer(record.times), est, pick, "") is None
+    assert pipe._replan_held(record, _Timer(record.times), est, pick, "") is None
     assert planner.calls == [] and record.replanned == 0
 
 
 def test_a_hold_off_the_plan_is_planned_again_from_the_hand():
     pipe, planner, pick, record, est = _setup((0.0, 0.0, 0.012))  # stopped 12 mm short
-    rest = pipe._replan_place(record, _Timer(record.times), est, pick, "")
+    rest = pipe._replan_held(record, _Timer(record.times), est, pick, "")
     assert rest is not None and rest.kinds == ["place"]
     ((arm, T_obj_tool),) = planner.calls
     assert arm == "right"
@@ -79,25 +87,37 @@ def test_a_hold_off_the_plan_is_planned_again_from_the_hand():
 
 def test_no_replan_from_a_lost_track():
     pipe, planner, pick, record, est = _setup((0.0, 0.0, 0.012))
-    assert pipe._replan_place(record, _Timer(record.times), est, pick, "the object left") is None
+    assert pipe._replan_held(record, _Timer(record.times), est, pick, "the object left") is None
     assert planner.calls == []
 
 
 class _Arm:
-    """Records what the pipeline asks of the robot when it backs off."""
+    """Records what the pipeline asks of the robot; the first ``misses`` grasps hold nothing."""
 
-    def __init__(self):
-        self.calls = []
+    def __init__(self, misses=0):
+        self.calls, self.misses, self.model = [], misses, _Model()
+
+    def joint_states(self):
+        return RobotState({"right": np.zeros(7), "left": np.zeros(7)})
+
+    def _tool(self, what, holds=True):
+        self.calls.append(what)
+        return ActionResult(holds, "" if holds else "the fingers closed on nothing")
 
     def open_gripper(self):
-        from lifelong_manip.robot import ActionResult
+        return self._tool("open")
 
-        self.calls.append("open")
-        return ActionResult(True)
+    def close_gripper(self):
+        self.misses -= 1
+        return self._tool("close", self.misses < 0)
+
+    def suction_on(self):
+        return self._tool("suction on")
+
+    def suction_off(self):
+        return self._tool("suction off")
 
     def follow_path(self, arm, path, on_frame=None, fps=10.0):
-        from lifelong_manip.robot import MotionResult
-
         self.calls.append((arm, np.asarray(path)))
         return MotionResult(True)
 
@@ -111,9 +131,80 @@ def test_a_missed_pick_lets_go_and_backs_out_along_its_approach_to_home():
     pipe.robot, pipe.planner, pipe.config = robot, _P(), PipelineConfig(system="no_reuse")
     approach = np.array([[1.0] * 7, [2.0] * 7])
     descend = np.array([[3.0] * 7, [4.0] * 7])
-    pick = Pick("right", "gripper", np.eye(4), np.eye(4), approach, descend, np.zeros((1, 7)))
-    pipe._back_off(pick)
+    pipe._back_off("right", descend, approach, "pick")
     assert robot.calls[0] == "open"
     arm, path = robot.calls[1]
     assert arm == "right"
     np.testing.assert_array_equal(path[:, 0], [4.0, 3.0, 2.0, 1.0, 9.0])
+
+
+def _path(v):
+    return np.full((1, 7), float(v))
+
+
+class _HeldEstimator(_Estimator):
+    def grasped(self, T_world_tool):
+        pass
+
+    def exclude_space(self, boxes):
+        pass
+
+
+class _HandoffPlanner:
+    """Pick with the suction, hand off to the gripper, place; again from the hand on demand."""
+
+    home = {"right": np.full(7, 9.0), "left": np.full(7, 8.0)}
+
+    def __init__(self):
+        self.held = []
+
+    @staticmethod
+    def _rest():
+        handoff = Handoff(
+            "left", "right", np.eye(4), _path(1), _path(2), _path(3), _path(4), _path(5)
+        )
+        place = Place("right", 0, np.eye(4), _path(6), _path(7), _path(8))
+        return [handoff, place]
+
+    def plan(self, est, state):
+        pick = Pick("left", "suction", np.eye(4), np.eye(4), _path(0), _path(0), _path(0))
+        return TaskPlan(True, [pick, *self._rest()])
+
+    def plan_held(self, est, arm, T_obj_tool, state):
+        self.held.append(arm)
+        return TaskPlan(True, self._rest())
+
+
+def _handoff_pipeline(misses, retries=1):
+    robot, planner = _Arm(misses), _HandoffPlanner()
+    cfg = PipelineConfig(system="no_reuse", handoff_retries=retries, replan_shift=1.0)
+    pipe = LifelongPipeline(robot, cfg, planner=planner)
+    record = TaskRecord(task=0, system="no_reuse")
+    return pipe, robot, planner, record
+
+
+def test_a_missed_handoff_backs_the_taker_off_and_plans_again_from_the_giver():
+    pipe, robot, planner, record = _handoff_pipeline(misses=1)
+    pipe._plan_and_execute(record, _Timer(record.times), _HeldEstimator(np.eye(4)), [])
+    assert record.success and record.actions == ["pick", "handoff", "place"]
+    assert planner.held == ["left"] and record.handoff_retries == 1 and record.replanned == 1
+    # The taker opened and went back along its grasp and approach to home.
+    i = robot.calls.index("close")
+    assert robot.calls[i + 1] == "open"
+    arm, path = robot.calls[i + 2]
+    assert arm == "right"
+    np.testing.assert_array_equal(path[:, 0], [3.0, 2.0, 9.0])
+    assert robot.calls.count("close") == 2
+
+
+def test_a_handoff_that_misses_again_fails_the_task():
+    from lifelong_manip.pipeline import _Failure
+
+    pipe, robot, planner, record = _handoff_pipeline(misses=2)
+    try:
+        pipe._plan_and_execute(record, _Timer(record.times), _HeldEstimator(np.eye(4)), [])
+    except _Failure as failure:
+        assert "closed on nothing" in str(failure)
+    else:
+        raise AssertionError("a second missed handoff must fail the task")
+    assert planner.held == ["left"] and record.handoff_retries == 1

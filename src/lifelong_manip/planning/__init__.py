@@ -12,7 +12,7 @@ from .actions import ActivePerception, Handoff, Pick, Place, TaskPlan
 from .collision import AttachedObject, CollisionModel
 from .estimate import ObjectEstimate, grid_subsample
 from .exact import ExactCollisionPeer
-from .execute import ExecutionResult, HoldCallback, execute_plan
+from .execute import ExecutionResult, HoldCallback, execute_plan, let_go
 from .grasps import GraspConfig, ParallelGrasp, antipodal_grasps, gripper_boxes
 from .lazy_astar import lazy_astar
 from .motion import MotionPlan, MotionPlanner
@@ -47,6 +47,7 @@ __all__ = [
     "antipodal_grasps",
     "axis_rotations",
     "execute_plan",
+    "let_go",
     "grid_subsample",
     "gripper_boxes",
     "lazy_astar",

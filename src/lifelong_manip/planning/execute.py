@@ -18,7 +18,7 @@ import numpy as np
 from ..robot.interface import DEFAULT_FPS, ActionResult, FrameCallback, MotionResult, Robot
 from .actions import ActivePerception, Handoff, Pick, Place, TaskPlan
 
-__all__ = ["ExecutionResult", "HoldCallback", "execute_plan"]
+__all__ = ["ExecutionResult", "HoldCallback", "execute_plan", "let_go"]
 
 #: ``on_hold(arm, holding)``: called when a tool has taken the object (``holding``
 #: True, after its grasp held) or let it go (False, after its release).
@@ -72,6 +72,7 @@ class _Runner:
     ) -> None:
         self.robot, self.on_frame, self.fps, self.on_hold = robot, on_frame, fps, on_hold
         self.frames = 0
+        self.held: set[str] = set()
 
     def move(self, arm: str, path: np.ndarray, what: str, contact_ok: bool = False) -> str:
         """Follow a path; a failure ends the execution unless ``contact_ok``.
@@ -85,6 +86,14 @@ class _Runner:
             return ""
         result: MotionResult = self.robot.follow_path(arm, path, self.on_frame, self.fps)
         self.frames += result.frames
+        dropped = sorted(a for a in self.held if result.holding.get(a) is False)
+        if dropped:
+            # The tool's own sensor (vacuum, finger gap) says the object is gone.
+            for a in dropped:
+                self.held.discard(a)
+                if self.on_hold is not None:
+                    self.on_hold(a, False)
+            raise _Failed(f"{what}: the {dropped[0]} arm's tool lost the object")
         if not result.success and not contact_ok:
             raise _Failed(f"{what}: {result.reason}")
         return result.reason
@@ -96,11 +105,13 @@ class _Runner:
     def grab(self, arm: str, tool: str) -> None:
         r = self.robot.suction_on() if tool == "suction" else self.robot.close_gripper()
         self.tool(r, f"{tool} grasp")
+        self.held.add(arm)
         if self.on_hold is not None:
             self.on_hold(arm, True)
 
     def release(self, arm: str, tool: str) -> None:
         r = self.robot.suction_off() if tool == "suction" else self.robot.open_gripper()
+        self.held.discard(arm)
         if self.on_hold is not None:
             self.on_hold(arm, False)
         self.tool(r, f"{tool} release")
@@ -110,6 +121,11 @@ def _tool_of(robot: Robot, arm: str) -> str:
     from ..robot.arms import SuctionTool
 
     return "suction" if isinstance(robot.model.specs[arm].tool, SuctionTool) else "gripper"
+
+
+def let_go(robot: Robot, arm: str) -> ActionResult:
+    """Open the gripper or stop the suction, whichever tool ``arm`` carries."""
+    return robot.suction_off() if _tool_of(robot, arm) == "suction" else robot.open_gripper()
 
 
 def execute_plan(

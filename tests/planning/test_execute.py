@@ -1,0 +1,72 @@
+"""The executor follows the tools' own sensors: an object lost on the way ends the plan."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lifelong_manip.planning import Pick, Place, TaskPlan, execute_plan, let_go
+from lifelong_manip.robot import ActionResult, MotionResult
+from lifelong_manip.robot.arms import ParallelGripper, SuctionTool
+
+
+class _Spec:
+    def __init__(self, tool):
+        self.tool = tool
+
+
+class _Model:
+    specs = {"right": _Spec(ParallelGripper()), "left": _Spec(SuctionTool())}
+
+
+class _Robot:
+    """The suction seals; the object falls off during the ``drop_on``-th motion."""
+
+    def __init__(self, drop_on=None):
+        self.model, self.calls, self.moves, self.drop_on = _Model(), [], 0, drop_on
+        self.held = False
+
+    def suction_on(self):
+        self.calls.append("suction on")
+        self.held = True
+        return ActionResult(True, holding=True)
+
+    def suction_off(self):
+        self.calls.append("suction off")
+        self.held = False
+        return ActionResult(True)
+
+    def open_gripper(self):
+        self.calls.append("open")
+        return ActionResult(True)
+
+    def follow_path(self, arm, path, on_frame=None, fps=10.0):
+        self.moves += 1
+        if self.moves == self.drop_on:
+            self.held = False
+        return MotionResult(True, holding={"left": self.held, "right": False})
+
+
+def _plan():
+    z = np.zeros((1, 7))
+    pick = Pick("left", "suction", np.eye(4), np.eye(4), z, z, z)
+    return TaskPlan(True, [pick, Place("left", 0, np.eye(4), z, z, z)])
+
+
+def test_a_plan_whose_tools_hold_runs_to_the_end():
+    result = execute_plan(_Robot(), _plan())
+    assert result.success and result.done == ["pick", "place"]
+
+
+def test_an_object_lost_on_the_way_fails_the_step_and_tells_the_caller():
+    holds = []
+    result = execute_plan(_Robot(drop_on=4), _plan(), on_hold=lambda a, h: holds.append((a, h)))
+    assert not result.success and result.done == ["pick"]
+    assert "over the region: the left arm's tool lost the object" in result.reason
+    assert holds == [("left", True), ("left", False)]
+
+
+def test_let_go_uses_the_arms_own_tool():
+    robot = _Robot()
+    let_go(robot, "left")
+    let_go(robot, "right")
+    assert robot.calls == ["suction off", "open"]
