@@ -68,7 +68,7 @@ from .pose import (
 )
 from .recognition import MIN_OBJECT_PIXELS, ObjectFeatures, Recognizer
 from .recognition.crop import crop_object, crop_scale, rotations
-from .robot.interface import DEFAULT_FPS, Robot
+from .robot.interface import DEFAULT_FPS, MotionResult, Robot
 from .tsdf import TSDFConfig
 
 __all__ = ["SYSTEMS", "LifelongPipeline", "PipelineConfig", "TaskRecord"]
@@ -669,10 +669,17 @@ class LifelongPipeline:
                     # The taker closed on nothing; the giver still holds the
                     # object, so the taker backs off and the rest is planned
                     # again from the giver's hand.
-                    self._back_off(
+                    moved = self._back_off(
                         action.taker, action.taker_descend, action.taker_approach, "handoff"
                     )
                     record.handoff_retries += 1
+                    if moved.holding.get(action.giver) is False:
+                        # The missed grasp knocked the object off the giver's tool.
+                        on_hold(action.giver, False)
+                        raise _Failure(
+                            f"execution: {result.reason}; the {action.giver} arm's tool "
+                            "lost the object"
+                        )
                     return self._replan_from_hand(
                         record, timer, estimator, action.giver, None, result.reason
                     )
@@ -727,8 +734,13 @@ class LifelongPipeline:
             run(rest)
         record.success = True
 
-    def _back_off(self, arm: str, descend: np.ndarray, approach: np.ndarray, what: str) -> None:
-        """After a missed grasp: let go, back the arm out along its approach, and home."""
+    def _back_off(
+        self, arm: str, descend: np.ndarray, approach: np.ndarray, what: str
+    ) -> MotionResult:
+        """After a missed grasp: let go, back the arm out along its approach, and home.
+
+        Returns the motion's result, whose ``holding`` says what the tools hold after it.
+        """
         robot = self.robot
         off = let_go(robot, arm)
         if not off.success:
@@ -738,6 +750,7 @@ class LifelongPipeline:
         moved = robot.follow_path(arm, path, None, self.config.fps)
         if not moved.success:
             raise _Failure(f"execution: backing off after a missed {what}: {moved.reason}")
+        return moved
 
     def _replan_held(self, record, timer, estimator, done, lost: str) -> TaskPlan | None:
         """The rest planned again from the hand when the tracked hold is not the planned one.

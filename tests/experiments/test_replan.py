@@ -94,8 +94,9 @@ def test_no_replan_from_a_lost_track():
 class _Arm:
     """Records what the pipeline asks of the robot; the first ``misses`` grasps hold nothing."""
 
-    def __init__(self, misses=0):
+    def __init__(self, misses=0, knocks_off=False):
         self.calls, self.misses, self.model = [], misses, _Model()
+        self.knocks_off, self.sealed = knocks_off, False
 
     def joint_states(self):
         return RobotState({"right": np.zeros(7), "left": np.zeros(7)})
@@ -109,17 +110,21 @@ class _Arm:
 
     def close_gripper(self):
         self.misses -= 1
+        if self.misses >= 0 and self.knocks_off:
+            self.sealed = False
         return self._tool("close", self.misses < 0)
 
     def suction_on(self):
+        self.sealed = True
         return self._tool("suction on")
 
     def suction_off(self):
+        self.sealed = False
         return self._tool("suction off")
 
     def follow_path(self, arm, path, on_frame=None, fps=10.0):
         self.calls.append((arm, np.asarray(path)))
-        return MotionResult(True)
+        return MotionResult(True, holding={"left": self.sealed})
 
 
 def test_a_missed_pick_lets_go_and_backs_out_along_its_approach_to_home():
@@ -175,8 +180,8 @@ class _HandoffPlanner:
         return TaskPlan(True, self._rest())
 
 
-def _handoff_pipeline(misses, retries=1):
-    robot, planner = _Arm(misses), _HandoffPlanner()
+def _handoff_pipeline(misses, retries=1, knocks_off=False):
+    robot, planner = _Arm(misses, knocks_off), _HandoffPlanner()
     cfg = PipelineConfig(system="no_reuse", handoff_retries=retries, replan_shift=1.0)
     pipe = LifelongPipeline(robot, cfg, planner=planner)
     record = TaskRecord(task=0, system="no_reuse")
@@ -208,3 +213,16 @@ def test_a_handoff_that_misses_again_fails_the_task():
     else:
         raise AssertionError("a second missed handoff must fail the task")
     assert planner.held == ["left"] and record.handoff_retries == 1
+
+
+def test_a_handoff_that_knocks_the_object_off_the_giver_is_not_tried_again():
+    from lifelong_manip.pipeline import _Failure
+
+    pipe, robot, planner, record = _handoff_pipeline(misses=1, knocks_off=True)
+    try:
+        pipe._plan_and_execute(record, _Timer(record.times), _HeldEstimator(np.eye(4)), [])
+    except _Failure as failure:
+        assert "the left arm's tool lost the object" in str(failure)
+    else:
+        raise AssertionError("an object off the giver's tool cannot be handed off again")
+    assert planner.held == [] and robot.calls.count("close") == 1
