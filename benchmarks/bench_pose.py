@@ -12,9 +12,11 @@ a calibration does not render them again; the simulator's truth only scores.
   same poses, RoI and model points with ``peer_numpy_render.py`` (float32,
   back-face culling, z-buffer by sorting, threads), ``open3d_ms`` with Open3D's
   ``RaycastingScene`` on the true mesh (ray casting the RoI's pixels, compiled);
-  ``speedup_numpy`` and ``speedup_open3d`` are peer / ours. ``ms_per_iter``: one
-  whole iteration of Algorithm 1 (diffusion, rendering and scoring, resampling),
-  timed in the particle filter's own loop.
+  ``speedup_numpy`` and ``speedup_open3d`` are peer / ours. ``render_scores_ms``:
+  the same poses scored as registration's search weighs them (inliers and
+  see-through pixels over the whole RoI, ``render_scores``; no peer does this
+  work). ``ms_per_iter``: one whole iteration of Algorithm 1 (diffusion, rendering
+  and scoring, resampling), timed in the particle filter's own loop.
 - Registration, over ``--poses`` random resting poses of each built-in object
   (seed ``--seed``): ``accept_true_positive`` the fraction where the object's own
   full (ground-truth mesh) model is accepted, whatever its pose;
@@ -89,7 +91,7 @@ from lifelong_manip.sim.objects import (
 from lifelong_manip.sim.tasks import generate_tasks
 from lifelong_manip.sim.world import SimWorld
 from lifelong_manip.tsdf import TSDFVolume
-from lifelong_manip.tsdf.render import SplatModel, render_inliers
+from lifelong_manip.tsdf.render import SplatModel, render_inliers, render_scores
 from lifelong_manip.tsdf.storage import load_volume, save_volume
 from peer_numpy_render import render_and_score
 
@@ -214,10 +216,17 @@ def speed(frames, rng, repeats=5, n_iterations=10):
             out.append(time.perf_counter() - t0)
         return 1000 * float(np.median(out))
 
+    scene = np.where(frame.valid, frame.depth, 0)[y0 : y0 + h, x0 : x0 + w].astype(np.float32)
     t_iter = timed(
-        lambda: pf._search(model, T_centre_obj, centre, radius, frame.camera, roi, observed, rng)
+        lambda: pf._search(
+            model, T_centre_obj, centre, radius, frame.camera, roi, observed, scene, rng
+        )
     )
     ours_ms = timed(lambda: render_inliers(model, Ts, frame.camera, roi, observed, thr))
+    margin = config.free_margin
+    scores_ms = timed(
+        lambda: render_scores(model, Ts, frame.camera, roi, observed, scene, thr, margin)
+    )
     spacing = model.spacing
     peer_ms = timed(lambda: render_and_score(points, normals, Ts, K, roi, observed, thr, spacing))
     ours_w = render_inliers(model, Ts, frame.camera, roi, observed, thr)[0]
@@ -235,6 +244,7 @@ def speed(frames, rng, repeats=5, n_iterations=10):
     return {
         "ms_per_iter": t_iter / n_iterations,
         "render_score_ms": ours_ms,
+        "render_scores_ms": scores_ms,
         "numpy_ms": peer_ms,
         "open3d_ms": o3d_ms,
         "speedup_numpy": peer_ms / ours_ms,
@@ -563,7 +573,14 @@ def main() -> None:
         f"render + score 625 poses, object at {out['distance_m']:.2f} m, RoI "
         f"{out['roi'][2]}x{out['roi'][3]}, {out['n_points']} model points"
     )
-    for key in ("render_score_ms", "numpy_ms", "open3d_ms", "speedup_numpy", "speedup_open3d"):
+    for key in (
+        "render_score_ms",
+        "render_scores_ms",
+        "numpy_ms",
+        "open3d_ms",
+        "speedup_numpy",
+        "speedup_open3d",
+    ):
         print(f"  {key:34s} {out[key]:10.2f}")
     print(f"  {'ms_per_iter (whole iteration)':34s} {out['ms_per_iter']:10.2f}")
     print(f"registration, seed {args.seed}, {args.poses} poses per built-in object")

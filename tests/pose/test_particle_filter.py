@@ -93,8 +93,9 @@ def test_a_wrong_model_is_rejected_and_the_right_one_accepted(scene, right, wron
     assert right.accepted, right.reason
     assert right.explained >= FAST.min_explained and right.see_through < FAST.max_see_through
     # The smaller mustard bottle explains too little of the bleach bottle; the larger
-    # cracker box, wherever it explains the pixels, stands in space the camera saw
-    # through. Without the rejection tests both would be accepted at their best fit.
+    # cracker box explains them only where it stands in space the camera saw
+    # through, which the search's weights avoid, so it lands where it explains
+    # fewer. Without the rejection tests both would be accepted at their best fit.
     pf = ParticleFilter(ONCE)
     result = pf.estimate(builtin_object(wrong).mesh, frame, mask, table, np.random.default_rng(4))
     assert not result.accepted and "failed the rejection tests" in result.reason
@@ -102,7 +103,7 @@ def test_a_wrong_model_is_rejected_and_the_right_one_accepted(scene, right, wron
     assert not any(c.passed for c in result.checks)
     best = result.checks[0]
     assert best.explained < FAST.min_explained or best.see_through >= FAST.max_see_through
-    assert best.weight > 0.5 * right.weight  # it does explain much of the object
+    assert best.weight > 0.3 * right.weight  # it does explain a good part of the object
 
 
 def test_checks_of_given_poses(scene):
@@ -210,3 +211,28 @@ def test_unknown_space_of_a_tsdf_model():
     # In U; seen free; within the tolerance of U; outside the volume.
     assert inside(points).tolist() == [True, False, True, False]
     assert _unknown_space(trimesh.creation.box((0.1, 0.1, 0.1)), 0.003) is None
+
+
+def test_the_search_weights_penalise_a_model_floating_over_what_the_camera_saw(scene):
+    """Moved sideways by a third of its width, the model still explains part of the
+    object's pixels; with the see-through penalty it pays for what hangs over the
+    table, and the true pose hardly pays."""
+    frame, mask, table, model, truth = scene
+    from lifelong_manip.pose.particle_filter import as_splat_model
+    from lifelong_manip.pose.scoring import roi_of_mask
+
+    splats = as_splat_model(model)
+    roi = roi_of_mask(mask & frame.valid, 0.3, frame.camera.shape)
+    x0, y0, w, h = roi
+    observed = np.where(mask & frame.valid, frame.depth, 0.0)[y0 : y0 + h, x0 : x0 + w]
+    scene_depth = np.where(frame.valid, frame.depth, 0.0)[y0 : y0 + h, x0 : x0 + w]
+    aside = truth.copy()
+    aside[:3, 3] += 0.35 * np.ptp(model.vertices[:, 0]) * truth[:3, 0]
+    Ts = frame.camera.T_cam_world @ np.stack([truth, aside])
+    plain = ParticleFilter(ParticleFilterConfig(see_through_weight=0.0))
+    fair = ParticleFilter(ParticleFilterConfig(see_through_weight=0.5))
+    w0 = plain._weights(splats, Ts, frame.camera, roi, observed, scene_depth)
+    w1 = fair._weights(splats, Ts, frame.camera, roi, observed, scene_depth)
+    assert w0[1] > 0.2 * w0[0]  # aside, it still explains a fair part of the pixels
+    assert w1[0] > 0.9 * w0[0]  # the true pose hardly pays
+    assert w1[1] < 0.7 * w0[1]  # the one aside pays for what floats

@@ -13,6 +13,7 @@ from lifelong_manip.tsdf.render import (
     raycast_depth,
     render_depth,
     render_inliers,
+    render_scores,
 )
 from lifelong_manip.tsdf.volume import TSDFConfig, TSDFVolume
 
@@ -328,6 +329,34 @@ def test_inliers_match_counts_on_the_rendered_images(box, camera):
         render_inliers(model, Ts, camera, ROI, observed[:10], 0.01)
     with pytest.raises(ValueError, match="threshold must be a positive"):
         render_inliers(model, Ts, camera, ROI, observed, 0.0)
+
+
+def test_scores_match_counts_on_the_rendered_images(box, camera):
+    """Inliers against the object's depth, see-through against all the observed depth."""
+    model = SplatModel.from_volume(box)
+    Ts = _poses(12, seed=11)
+    rendered = render_depth(model, Ts, camera, ROI)
+    rng = np.random.default_rng(6)
+    observed = rendered[0] + rng.normal(0.0, 0.006, rendered[0].shape).astype(np.float32)
+    observed[rendered[0] == 0] = 0.0
+    # The rest of the RoI sees a table 5 cm behind the object's nearest point, with holes.
+    scene = np.where(observed > 0, observed, rendered[0][rendered[0] > 0].min() + 0.05)
+    scene[rng.random(scene.shape) < 0.1] = 0.0
+    scene = scene.astype(np.float32)
+    inliers, through = render_scores(model, Ts, camera, ROI, observed, scene, 0.01, 0.01)
+    hit = rendered > 0
+    expect_in = (hit & (observed > 0) & (np.abs(rendered - observed) < 0.01)).sum((1, 2))
+    expect_through = (hit & (scene > 0) & (rendered < scene - 0.01)).sum((1, 2))
+    np.testing.assert_array_equal(inliers, expect_in)
+    np.testing.assert_array_equal(through, expect_through)
+    assert through[0] < 0.05 * hit[0].sum() < through.max()  # the true pose hardly floats
+    np.testing.assert_array_equal(
+        inliers, render_inliers(model, Ts, camera, ROI, observed, 0.01)[0]
+    )
+    with pytest.raises(ValueError, match=r"scene must have the RoI's shape \(160, 160\)"):
+        render_scores(model, Ts, camera, ROI, observed, scene[:10], 0.01, 0.01)
+    with pytest.raises(ValueError, match="margin must be a non-negative"):
+        render_scores(model, Ts, camera, ROI, observed, scene, 0.01, -0.01)
 
 
 def test_back_face_blocks_bound_their_points(box):

@@ -90,6 +90,12 @@ class ParticleFilterConfig:
     unknown_tolerance : float
         For a TSDF model, an observed point within about this distance (m) of the
         model's unseen space counts as explained.
+    see_through_weight : float
+        The search's weight of a particle is its inlier count less this much per
+        rendered pixel that lies more than ``free_margin`` in front of what the
+        camera saw there (our addition: a pose that covers the object's pixels
+        but also floats over the table scores no better than one that fits).
+        0 gives the paper's inlier count, which renders only the object's box.
     """
 
     n_particles: int = 625
@@ -114,6 +120,7 @@ class ParticleFilterConfig:
     max_see_through_partial: float = 0.17
     unknown_tolerance: float = 0.003
     partial_retries: int = 0
+    see_through_weight: float = 0.5
 
     def __post_init__(self) -> None:
         if self.n_particles < 2:
@@ -124,6 +131,8 @@ class ParticleFilterConfig:
             raise ValueError(f"n_restarts must be >= 0, got {self.n_restarts}")
         if self.partial_retries < 0:
             raise ValueError(f"partial_retries must be >= 0, got {self.partial_retries}")
+        if not (np.isfinite(self.see_through_weight) and self.see_through_weight >= 0):
+            raise ValueError(f"see_through_weight must be >= 0, got {self.see_through_weight}")
         if self.n_verify < 1:
             raise ValueError(f"n_verify must be >= 1, got {self.n_verify}")
         if self.init_depth < 0:

@@ -47,7 +47,7 @@ from ..geometry.frame import RGBDFrame
 from ..geometry.plane import Plane
 from ..geometry.se3 import invert_transform, make_transform, se3_exp
 from ..geometry.so3 import random_rotations
-from ..tsdf.render import SplatModel, render_depth, render_inliers
+from ..tsdf.render import SplatModel, render_depth, render_inliers, render_scores
 from ..tsdf.scene import SceneTSDF
 from ..tsdf.volume import TSDFVolume
 from .config import ParticleFilterConfig
@@ -358,12 +358,26 @@ class ParticleFilter:
             )
         return checks
 
-    def _search(self, splats, T_centre_obj, centroid, radius, camera, roi, observed, rng):
+    def _weights(self, splats, Ts_cam_obj, camera, roi, observed, scene) -> np.ndarray:
+        """Particle weights ``(P,)``: inliers, less ``see_through_weight`` per see-through pixel."""
+        cfg = self.config
+        if cfg.see_through_weight == 0:
+            inliers, _ = render_inliers(
+                splats, Ts_cam_obj, camera, roi, observed, cfg.inlier_threshold
+            )
+            return inliers.astype(np.float64)
+        inliers, through = render_scores(
+            splats, Ts_cam_obj, camera, roi, observed, scene, cfg.inlier_threshold, cfg.free_margin
+        )
+        return np.maximum(inliers - cfg.see_through_weight * through, 0.0)
+
+    def _search(self, splats, T_centre_obj, centroid, radius, camera, roi, observed, scene, rng):
         """One run of Algorithm 1's loop: start, then K rounds of diffuse-weigh-resample.
 
-        Returns the best weight ever seen, its particle, and the final particles
-        ``(M, 4, 4)`` (poses ``T_cam_centre`` of the model's centroid frame) with
-        their weights ``(M,)``.
+        ``observed`` is the object's depth in the RoI, ``scene`` all of the RoI's
+        observed depth. Returns the best weight ever seen, its particle, and the
+        final particles ``(M, 4, 4)`` (poses ``T_cam_centre`` of the model's
+        centroid frame) with their weights ``(M,)``.
         """
         cfg = self.config
         M = cfg.n_particles
@@ -376,7 +390,7 @@ class ParticleFilter:
         particles = make_transform(random_rotations(M, rng), t0)
         keep = np.zeros(M, dtype=bool)  # elites skip the next diffusion
         best_T, best_w = particles[0], -1
-        weights = np.zeros(M, dtype=np.int64)
+        weights = np.zeros(M, dtype=np.float64)
         for k in range(cfg.n_iterations):
             sigma_t, sigma_r = cfg.sigmas(k)
             xi = np.concatenate(
@@ -384,12 +398,10 @@ class ParticleFilter:
             )
             xi[keep] = 0.0
             particles = particles @ se3_exp(xi)
-            weights, _ = render_inliers(
-                splats, particles @ T_centre_obj, camera, roi, observed, cfg.inlier_threshold
-            )
+            weights = self._weights(splats, particles @ T_centre_obj, camera, roi, observed, scene)
             i = int(np.argmax(weights))
             if weights[i] > best_w:
-                best_w, best_T = int(weights[i]), particles[i].copy()
+                best_w, best_T = float(weights[i]), particles[i].copy()
             if k == cfg.n_iterations - 1:
                 break
             order = np.argsort(-weights, kind="stable")
@@ -486,6 +498,8 @@ class ParticleFilter:
         x0, y0, w, h = roi
         observed = np.where(observed_px, frame.depth, 0.0)[y0 : y0 + h, x0 : x0 + w]
         observed = np.ascontiguousarray(observed, dtype=np.float32)
+        depth_roi = np.where(frame.valid, frame.depth, 0.0)[y0 : y0 + h, x0 : x0 + w]
+        depth_roi = np.ascontiguousarray(depth_roi, dtype=np.float32)
         n_roi = int(np.count_nonzero(observed))
         points_cam = camera.depth_to_points(frame.depth, mask=observed_px, frame="camera")
         centroid = points_cam.mean(axis=0)
@@ -507,7 +521,17 @@ class ParticleFilter:
             found = []
             for _ in range(cfg.n_restarts + 1):
                 found.append(
-                    self._search(splats, T_centre_obj, centroid, radius, camera, roi, observed, rng)
+                    self._search(
+                        splats,
+                        T_centre_obj,
+                        centroid,
+                        radius,
+                        camera,
+                        roi,
+                        observed,
+                        depth_roi,
+                        rng,
+                    )
                 )
                 if found[-1][0] >= cfg.restart_below * n_roi:
                     break

@@ -40,15 +40,12 @@ written field-major), and their splats are z-buffered into a scratch image
 that stays in the core's cache, each splat of up to 4 x 4 pixels as four rows
 of four vector lanes with no branch on its size (:mod:`.zbuffer`). One last
 pass moves the image to the output with non-temporal stores and clears the
-scratch. For the 14k-point model of a 20 cm box 0.7 m away, one pose projects
-about 7k points (about 2.3 ns each) and draws nearly as many splats (about
-3 ns each) for 11.5k covered pixels, and moving its 100 kB image to the
-output takes about 5 us more, bound by memory bandwidth. On 2 cores 625 poses
-into a 160x160 RoI take about 14 ms into a reused output buffer and 23 to
-27 ms into a new one, whose 64 MB of fresh pages the operating system must
-provide (``benchmarks/bench_tsdf.py``). :func:`render_inliers` scores the scratch
-image against an observed depth instead of writing it, which is what the
-particle filter's weights need.
+scratch. How fast this is, against peers on the same poses, is measured by
+``benchmarks/bench_tsdf.py`` and ``benchmarks/bench_pose.py``.
+:func:`render_inliers` scores the scratch image against an observed depth
+instead of writing it, which is what the particle filter's weights need;
+:func:`render_scores` also counts the rendered pixels that float in front of
+what the camera saw (registration's penalty on them).
 """
 
 from __future__ import annotations
@@ -82,6 +79,7 @@ __all__ = [
     "raycast_depth",
     "render_depth",
     "render_inliers",
+    "render_scores",
 ]
 
 logger = logging.getLogger(__name__)
@@ -643,6 +641,84 @@ def render_inliers(
     return inliers, drawn
 
 
+def render_scores(
+    model: SplatModel,
+    Ts_cam_obj: np.ndarray,
+    camera: CameraModel,
+    roi: tuple[int, int, int, int],
+    observed: np.ndarray,
+    scene: np.ndarray,
+    threshold: float,
+    margin: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Inliers and see-through pixels of many poses in a whole RoI.
+
+    Renders as :func:`render_depth` and counts, per pose, the inliers of
+    :func:`render_inliers` (rendered and ``observed`` within ``threshold``) and the
+    rendered pixels that lie more than ``margin`` in front of ``scene``, the depth
+    the camera saw there whatever it belongs to: a model drawn where the camera
+    saw through to the table or the floor cannot be there. Unlike
+    :func:`render_inliers`, every pixel of the RoI is rendered and scored.
+
+    Parameters
+    ----------
+    model, Ts_cam_obj, camera, roi
+        As for :func:`render_depth`.
+    observed : (h, w) float
+        The object's observed depth in the RoI, metres, 0 elsewhere.
+    scene : (h, w) float
+        All the observed depth in the RoI (the object's and the rest), metres,
+        0 where there is none.
+    threshold : float
+        Inlier threshold on ``|rendered - observed|``, metres (> 0).
+    margin : float
+        How far in front of ``scene`` a rendered pixel must be to count as seen
+        through, metres (>= 0).
+
+    Returns
+    -------
+    inliers : (P,) int64
+    through : (P,) int64
+        Rendered pixels more than ``margin`` in front of ``scene``.
+
+    Raises
+    ------
+    ValueError
+        As :func:`render_inliers`, or on a ``scene`` of the wrong shape or a
+        negative margin.
+    """
+    camera, Ts, (x0, y0, w, h), intrinsics, window = _prepare_splats(model, Ts_cam_obj, camera, roi)
+    arrays = []
+    for name, a in (("observed", observed), ("scene", scene)):
+        a = np.ascontiguousarray(a, dtype=np.float32)
+        if a.shape != (h, w):
+            raise ValueError(f"{name} must have the RoI's shape {(h, w)}, got {a.shape}")
+        arrays.append(np.ascontiguousarray(np.where(np.isfinite(a) & (a > 0), a, 0.0), np.float32))
+    if not (math.isfinite(threshold) and threshold > 0):
+        raise ValueError(f"threshold must be a positive number of metres, got {threshold}")
+    if not (math.isfinite(margin) and margin >= 0):
+        raise ValueError(f"margin must be a non-negative number of metres, got {margin}")
+    inliers = np.zeros(len(Ts), dtype=np.int64)
+    through = np.zeros(len(Ts), dtype=np.int64)
+    if len(Ts) == 0:
+        return inliers, through
+    n_chunks = min(len(Ts), numba.get_num_threads())
+    _splat_scores(
+        *model._kernel_arrays,
+        Ts,
+        intrinsics,
+        window,
+        arrays[0],
+        arrays[1],
+        np.float32(threshold),
+        np.float32(margin),
+        inliers,
+        through,
+        n_chunks,
+    )
+    return inliers, through
+
+
 def _prepare_splats(model, Ts_cam_obj, camera, roi):
     """Shared validation of :func:`render_depth` and :func:`render_inliers`.
 
@@ -751,6 +827,44 @@ def _splat_inliers(
                 buf[q] = _FAR
             inliers[p] = n_in
             drawn[p] = n_drawn
+
+
+@njit(parallel=True, fastmath=_EXACT, error_model="numpy", cache=True)
+def _splat_scores(
+    soa,
+    starts,
+    cones,
+    sphere,
+    Ts,
+    intr,
+    window,
+    observed,
+    scene,
+    threshold,
+    margin,
+    inliers,
+    through,
+    n_chunks,
+):
+    """Inlier and see-through counts of every pose (numba, prange over chunks of poses)."""
+    n_poses = Ts.shape[0]
+    h, w = observed.shape
+    obs = observed.reshape(h * w)
+    seen = scene.reshape(h * w)
+    for chunk in prange(n_chunks):
+        buf, splats, flags = _scratch(starts, h, w)
+        for p in range(chunk * n_poses // n_chunks, (chunk + 1) * n_poses // n_chunks):
+            _render_pose(soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats, flags)
+            n_in, n_through = 0, 0
+            for k in range(h * w):
+                q = numba.uint64(k)
+                d, o, a = buf[q], obs[q], seen[q]
+                hit = d < _EMPTY
+                n_in += hit & (o > 0) & (abs(d - o) < threshold)
+                n_through += hit & (a > 0) & (d < a - margin)
+                buf[q] = _FAR
+            inliers[p] = n_in
+            through[p] = n_through
 
 
 @njit(fastmath=_EXACT, error_model="numpy", cache=True, inline="always")
