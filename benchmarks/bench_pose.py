@@ -1,7 +1,7 @@
 """Pose figures: render + score speed against two peers, registration, rejection, tracking.
 
 Usage: python benchmarks/bench_pose.py [--poses 4] [--real-poses 1] [--seed 1]
-       [--track-frames 300] [--skip-real] [--skip-track] [--calibrate]
+       [--track-fps 30] [--track-runs 3] [--skip-real] [--skip-track] [--calibrate]
 
 Frames are simulated (noisy camera, segmentation from depth) and cached under
 ``--cache`` (default ``/tmp/lifelong_manip_bench_pose``), so that a second run or
@@ -40,13 +40,17 @@ a calibration does not render them again; the simulator's truth only scores.
   ``max_see_through`` and their ``_partial`` twins) on the built-ins' frames of
   ``--seed`` from the tests of every hypothesis checked, print them and the rates
   they give; report on another seed.
-- ``track_err_mm``, ``track_err_deg``, ``track_fps``: a scripted ``--track-frames``
-  in-hand motion (lift, turn 180 degrees about z in front of the camera) of the
-  cracker box, tracked from a model initialised from its first view and fused along
-  the way; the hand's forward kinematics carry a small error (0.5 mm, 0.2 degrees per
-  frame); fps counts tracking and fusion, not the simulator. ``track_lost_frame``:
-  the object is then knocked out of the hand (it drops away while the hand goes on)
-  and the tracker must report it lost; the number of frames it took (-1: never).
+- ``track_err_mm``, ``track_err_deg``, ``track_fps``, ``track_frames``: the
+  suction arm picks the cracker box by physics, lifts it and turns it 180 degrees
+  in front of the camera (the planner's active perception), frames at
+  ``--track-fps`` of robot time; from the grasp on, every frame is masked by the
+  robot's model and the box tracked and fused from the arm's forward kinematics,
+  as the pipeline does; ``--track-runs`` such runs, each on a new random pose of
+  the box. Errors are means over all held frames against the simulator's truth;
+  ``track_fps`` counts the mask, tracking and fusion, not the simulator.
+  ``track_false_lost``: frames wrongly reported lost while held.
+  ``track_lost_frame``: the cup then lets go while the arm turns back; the most
+  frames the tracker took to report the box lost over the runs (-1: one never did).
 
 The last line is one JSON object with these keys.
 """
@@ -65,28 +69,29 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import cpu_model, turn_poses  # benchmarks/ is on sys.path when run as a script
+from _common import cpu_model  # benchmarks/ is on sys.path when run as a script
+from lifelong_manip.baseline import TSDFEstimator
 from lifelong_manip.geometry.camera import CameraModel
 from lifelong_manip.geometry.frame import RGBDFrame
 from lifelong_manip.geometry.plane import Plane
-from lifelong_manip.geometry.se3 import make_transform, se3_exp
+from lifelong_manip.geometry.se3 import make_transform
 from lifelong_manip.geometry.so3 import random_rotations
 from lifelong_manip.perception import find_table, segment_object
+from lifelong_manip.pipeline import PipelineConfig
+from lifelong_manip.planning import ManipulationPlanner, TaskPlan, execute_plan
 from lifelong_manip.pose import (
     ParticleFilter,
     ParticleFilterConfig,
-    Tracker,
-    TrackerConfig,
     add_s_distance,
     pose_errors,
     pose_success,
     roi_of_mask,
 )
+from lifelong_manip.sim.backend import SimRobot
 from lifelong_manip.sim.objects import (
     BUILTIN_OBJECTS,
     builtin_object,
     load_user_object,
-    set_object_pose,
 )
 from lifelong_manip.sim.tasks import generate_tasks
 from lifelong_manip.sim.world import SimWorld
@@ -422,58 +427,95 @@ def calibrate(trials, base: ParticleFilterConfig):
 
 
 # --------------------------------------------------------------------- tracking
-def tracking(world, n_frames, rng):
-    """Mean errors (mm, deg), fps of tracking + fusion, and frames to notice a lost object."""
-    task = generate_tasks({"cracker_box": 1}, rng, world.layout)[0]
-    body = world.setup_task(task)
-    frame = world.capture(rng)
-    table = find_table(frame, rng)
-    mask = segment_object(frame, table, workspace=world.layout.workspace())
-    volume = TSDFVolume.from_first_view(frame, mask, table)
-    T0 = world.judge.object_pose(body)
-    poses = turn_poses(T0, n_frames)  # lift in front of the camera, turn 180 degrees
-    # The object frame of the model is not the asset's: carry it along.
-    T_asset_model = np.linalg.inv(T0) @ volume.T_world_obj
-    tracker = Tracker(volume, volume.T_world_obj, rng, TrackerConfig())
-    ee_prev = T0
-    errors, elapsed, lost_early = [], 0.0, 0
-    noise_rng = np.random.default_rng(7)
-    for T in poses:
-        set_object_pose(body, T, world.client.id)
-        frame = world.capture(rng)
-        xi = np.concatenate(
-            [noise_rng.normal(0, 0.0005, 3), noise_rng.normal(0, np.deg2rad(0.2), 3)]
+def _suction_look(planner, est, q_home):
+    """The suction arm's pick of the estimate and a half turn in front of the camera."""
+    arm = planner.suction_arm
+    for T_obj_tool, T in planner._pick_poses(est, "suction"):
+        p = planner._pick(est, arm, "suction", T_obj_tool, T, q_home)
+        look = p and planner._active_perception(est, p)
+        pick = look and planner._as_pick(est, p, q_home)
+        if pick:
+            return pick, look
+    raise RuntimeError("no suction pick with a turn in front of the camera for the benchmark")
+
+
+def tracking(fps: float, rng):
+    """In-hand tracking as the pipeline sees it, on the cracker box.
+
+    The suction arm picks the box (physics), lifts it and turns it 180 degrees in
+    front of the camera; every frame from the grasp on, the robot is masked out by
+    its model and the box tracked and fused from the arm's forward kinematics
+    (:class:`~lifelong_manip.baseline.TSDFEstimator`, as the pipeline does). Then
+    the suction lets go while the arm turns back: the tracker must say it lost the
+    box. Returns mean errors (mm, deg) against the simulator's truth, frames
+    tracked, frames per second of masking + tracking + fusion, false "lost"
+    reports while held, and the frames it took to report the drop (-1: never).
+    """
+    pipe = PipelineConfig()
+    with SimWorld() as world:
+        robot = SimRobot(world, rng)
+        robot.reset()
+        task = generate_tasks({"cracker_box": 1}, rng, world.layout)[0]
+        body = world.setup_task(task)
+        model, camera = robot.model, robot.camera
+
+        def robot_mask(frame):
+            state = robot.joint_states()
+            return model.pixel_mask(camera, state, frame.depth, dilate_px=pipe.mask_dilate_px)
+
+        frame = robot.capture()
+        table = find_table(frame, rng, exclude=robot_mask(frame))
+        mask = segment_object(
+            frame, table, exclude=robot_mask(frame), workspace=world.layout.workspace()
         )
-        ee = T @ se3_exp(xi)
-        t0 = time.perf_counter()
-        result = tracker.step(frame, ee_prev, ee)
-        elapsed += time.perf_counter() - t0
-        lost_early += bool(result.lost)
-        ee_prev = ee
-        errors.append(pose_errors(result.T_world_obj @ np.linalg.inv(T_asset_model), T))
-    errors = np.array(errors)
-    # Knocked out of the hand: the object falls to the table while the hand goes on up.
-    T_hand = poses[-1]
-    T_obj = poses[-1].copy()
-    lost_frame = -1
-    for k in range(1, 16):
-        hand = T_hand.copy()
-        hand[:3, 3] += [0.0, 0.0, 0.01 * k]
-        T_obj = T_obj.copy()
-        T_obj[:3, 3] += [0.0, 0.03, -0.02]
-        set_object_pose(body, T_obj, world.client.id)
-        frame = world.capture(rng)
-        result = tracker.step(frame, ee_prev, hand)
-        ee_prev = hand
-        if result.lost:
-            lost_frame = k
-            break
+        estimator = TSDFEstimator(rng, pipe.tsdf, pipe.tracker)
+        estimator.initialize(frame, mask, table)
+        T_asset_model = np.linalg.inv(world.judge.object_pose(body)) @ estimator.T_world_obj
+        planner = ManipulationPlanner(model, robot.cell, camera, config=pipe.planner)
+        arm = planner.suction_arm
+        pick, look = _suction_look(planner, estimator.estimate(), planner.home[arm])
+        held = [False]
+        errors, elapsed, lost = [], [0.0], []
+
+        def on_hold(a, holding):
+            held[0] = holding
+            if holding:
+                estimator.grasped(model.tool_pose(a, robot.joint_states().joints[a]))
+
+        def on_frame(frame, state):
+            if not held[0]:
+                return True
+            t0 = time.perf_counter()
+            mask_r = model.pixel_mask(camera, state, frame.depth, dilate_px=pipe.mask_dilate_px)
+            result = estimator.update(frame, model.tool_pose(arm, state.joints[arm]), mask_r)
+            elapsed[0] += time.perf_counter() - t0
+            lost.append(bool(result.lost))
+            truth = world.judge.object_pose(body)
+            errors.append(pose_errors(result.T_world_obj @ np.linalg.inv(T_asset_model), truth))
+            return True
+
+        done = execute_plan(robot, TaskPlan(True, [pick, look]), on_frame, fps, on_hold)
+        if not done.success:
+            raise RuntimeError(f"the benchmark's pick and turn failed: {done.reason}")
+        held_frames = len(lost)
+        # Knocked out of the hand: the cup lets go while the arm turns back.
+        robot.suction_off()
+        after = [0]
+
+        def on_drop(frame, state):
+            on_frame(frame, state)
+            after[0] += 1
+            return not lost[-1]
+
+        robot.follow_path(arm, look.turn[::-1], on_drop, fps)
+    errors = np.array(errors[:held_frames])
     return (
         1000 * errors[:, 0].mean(),
         errors[:, 1].mean(),
-        n_frames / elapsed,
-        lost_early,
-        lost_frame,
+        held_frames,
+        held_frames / elapsed[0],
+        int(sum(lost[:held_frames])),
+        after[0] if lost[-1] else -1,
     )
 
 
@@ -505,7 +547,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--poses", type=int, default=4)
     parser.add_argument("--real-poses", type=int, default=1)
-    parser.add_argument("--track-frames", type=int, default=300)
+    parser.add_argument("--track-fps", type=float, default=30.0)
+    parser.add_argument("--track-runs", type=int, default=3)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--cache", type=Path, default=Path("/tmp/lifelong_manip_bench_pose"))
     parser.add_argument("--ycb", type=Path, default=DEFAULT_YCB)
@@ -530,15 +573,19 @@ def main() -> None:
                 )
         if not args.calibrate:
             out.update(speed(frames["cracker_box"], rng))
-            if not args.skip_track:
-                mm, deg, fps, lost_early, lost = tracking(world, args.track_frames, rng)
-                out.update(
-                    track_err_mm=mm,
-                    track_err_deg=deg,
-                    track_fps=fps,
-                    track_false_lost=lost_early,
-                    track_lost_frame=lost,
-                )
+
+    if not args.calibrate and not args.skip_track:
+        runs = [tracking(args.track_fps, rng) for _ in range(args.track_runs)]
+        frames_held = [r[2] for r in runs]
+        out.update(
+            track_err_mm=float(np.average([r[0] for r in runs], weights=frames_held)),
+            track_err_deg=float(np.average([r[1] for r in runs], weights=frames_held)),
+            track_frames=int(sum(frames_held)),
+            track_fps=float(sum(frames_held) / sum(r[2] / r[3] for r in runs)),
+            track_false_lost=int(sum(r[4] for r in runs)),
+            track_lost_frame=int(max(r[5] for r in runs) if all(r[5] > 0 for r in runs) else -1),
+            track_runs=args.track_runs,
+        )
     cache_file = args.cache / f"trials-seed{args.seed}.json"
     cache_file.write_text(json.dumps({"builtin": trials, "real": real_trials}))
     if args.calibrate:
@@ -588,7 +635,8 @@ def main() -> None:
         print(f"  {key:34s} {out[key]:10.3f}")
     if "track_fps" in out:
         print(
-            f"tracking {args.track_frames} frames: {out['track_err_mm']:.1f} mm, "
+            f"tracking {out['track_frames']} frames in the suction ({out['track_runs']} runs): "
+            f"{out['track_err_mm']:.1f} mm, "
             f"{out['track_err_deg']:.1f} deg, {out['track_fps']:.1f} fps; knocked out of the "
             f"hand: reported lost after {out['track_lost_frame']} frames "
             f"({out['track_false_lost']} false alarms before)"

@@ -351,7 +351,7 @@ class LifelongPipeline:
         self.planner = planner or ManipulationPlanner(
             robot.model, robot.cell, robot.camera, config=self.config.planner
         )
-        self._recognizer_args = {"delta": self.config.delta, "k": self.config.k}
+        self._recognizer_args = {"delta": self.config.delta}
         self._template = Recognizer(**self._recognizer_args) if self.config.uses_memory else None
 
     # ------------------------------------------------------------ memory

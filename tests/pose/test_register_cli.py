@@ -41,9 +41,9 @@ def test_register_command_on_a_rendered_frame(scene_dir, tmp_path, capsys):
             "--out",
             str(tmp_path / "overlay.png"),
             "--particles",
-            "200",
+            "400",
             "--iterations",
-            "25",
+            "40",
         ]
     )
     out = capsys.readouterr().out

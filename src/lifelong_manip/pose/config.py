@@ -77,9 +77,11 @@ class ParticleFilterConfig:
         of its rendered pixels lie in front of what the camera saw there (our
         addition).
     min_explained_partial, max_see_through_partial : float
-        The same for a TSDF model, which may be partial: its unseen space explains
-        observed points but cannot be rendered, and a model seen from one side
-        lands less exactly, so both limits are looser.
+        The same for a TSDF model, which may be partial and is calibrated apart:
+        what it has not seen cannot explain observed pixels, so fewer need be
+        explained; but it renders only surface it has seen, which the search
+        (with ``see_through_weight``) lands where the camera saw it, so a right
+        one leaves almost nothing seen through and the limit on that is tighter.
     partial_retries : int
         For a TSDF model, when every checked hypothesis fails the tests, the
         searches (with their restarts) run again from new starts at most this many
@@ -115,9 +117,9 @@ class ParticleFilterConfig:
     free_margin: float = 0.01
     n_verify: int = 8
     min_explained: float = 0.94
-    max_see_through: float = 0.08
-    min_explained_partial: float = 0.86
-    max_see_through_partial: float = 0.17
+    max_see_through: float = 0.06
+    min_explained_partial: float = 0.69
+    max_see_through_partial: float = 0.03
     unknown_tolerance: float = 0.003
     partial_retries: int = 0
     see_through_weight: float = 0.5

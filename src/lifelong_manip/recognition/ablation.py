@@ -110,7 +110,7 @@ def replay_sequence(
     seed : int
         Clustering seed.
     """
-    recognizer = Recognizer(extractor=_NoExtractor(), delta=delta, k=k)
+    recognizer = Recognizer(extractor=_NoExtractor(), delta=delta)
     records: list[ObjectFeatures] = []
     record_label: list[int] = []
     seen: set[int] = set()

@@ -135,9 +135,6 @@ class Recognizer:
     delta : float, optional
         Novelty threshold on the cosine distance; default
         :func:`default_delta` of the extractor.
-    k : int
-        Cluster centres per object (used by callers building
-        :class:`~.clustering.ObjectFeatures`; kept here for reference).
     crop_size : int, optional
         Side of the query crops (default the extractor's ``input_size``).
     """
@@ -149,14 +146,12 @@ class Recognizer:
         self,
         extractor: FeatureExtractor | None = None,
         delta: float | None = None,
-        k: int = 64,
         crop_size: int | None = None,
     ) -> None:
         self.extractor = extractor if extractor is not None else ColorShapeSizeExtractor()
         self.delta = float(default_delta(self.extractor) if delta is None else delta)
         if not self.delta > 0:
             raise ValueError(f"delta must be > 0, got {self.delta}")
-        self.k = int(k)
         self.crop_size = int(crop_size or self.extractor.input_size)
         self._ids: list[Hashable] = []
         self._index: dict[Hashable, int] = {}
