@@ -47,7 +47,8 @@ a calibration does not render them again; the simulator's truth only scores.
   robot's model and the box tracked and fused from the arm's forward kinematics,
   as the pipeline does; ``--track-runs`` such runs, each on a new random pose of
   the box. Errors are means over all held frames against the simulator's truth;
-  ``track_fps`` counts the mask, tracking and fusion, not the simulator.
+  ``track_fps`` counts the mask, tracking and fusion, not the simulator;
+  ``track_mask_ms`` is the mask's share per frame.
   ``track_false_lost``: frames wrongly reported lost while held.
   ``track_lost_frame``: the cup then lets go while the arm turns back; the most
   frames the tracker took to report the box lost over the runs (-1: one never did).
@@ -449,7 +450,8 @@ def tracking(fps: float, rng):
     the suction lets go while the arm turns back: the tracker must say it lost the
     box. Returns mean errors (mm, deg) against the simulator's truth, frames
     tracked, frames per second of masking + tracking + fusion, false "lost"
-    reports while held, and the frames it took to report the drop (-1: never).
+    reports while held, the frames it took to report the drop (-1: never) and
+    the mask's milliseconds per frame.
     """
     pipe = PipelineConfig()
     with SimWorld() as world:
@@ -475,7 +477,7 @@ def tracking(fps: float, rng):
         arm = planner.suction_arm
         pick, look = _suction_look(planner, estimator.estimate(), planner.home[arm])
         held = [False]
-        errors, elapsed, lost = [], [0.0], []
+        errors, elapsed, masking, lost = [], [0.0], [0.0], []
 
         def on_hold(a, holding):
             held[0] = holding
@@ -487,6 +489,7 @@ def tracking(fps: float, rng):
                 return True
             t0 = time.perf_counter()
             mask_r = model.pixel_mask(camera, state, frame.depth, dilate_px=pipe.mask_dilate_px)
+            masking[0] += time.perf_counter() - t0
             result = estimator.update(frame, model.tool_pose(arm, state.joints[arm]), mask_r)
             elapsed[0] += time.perf_counter() - t0
             lost.append(bool(result.lost))
@@ -516,6 +519,7 @@ def tracking(fps: float, rng):
         held_frames / elapsed[0],
         int(sum(lost[:held_frames])),
         after[0] if lost[-1] else -1,
+        1000 * masking[0] / max(len(lost), 1),
     )
 
 
@@ -585,6 +589,7 @@ def main() -> None:
             track_false_lost=int(sum(r[4] for r in runs)),
             track_lost_frame=int(max(r[5] for r in runs) if all(r[5] > 0 for r in runs) else -1),
             track_runs=args.track_runs,
+            track_mask_ms=float(np.mean([r[6] for r in runs])),
         )
     cache_file = args.cache / f"trials-seed{args.seed}.json"
     cache_file.write_text(json.dumps({"builtin": trials, "real": real_trials}))
@@ -636,8 +641,9 @@ def main() -> None:
     if "track_fps" in out:
         print(
             f"tracking {out['track_frames']} frames in the suction ({out['track_runs']} runs): "
-            f"{out['track_err_mm']:.1f} mm, "
-            f"{out['track_err_deg']:.1f} deg, {out['track_fps']:.1f} fps; knocked out of the "
+            f"{out['track_err_mm']:.1f} mm, {out['track_err_deg']:.1f} deg, "
+            f"{out['track_fps']:.1f} fps (the mask {out['track_mask_ms']:.1f} ms of each frame); "
+            "knocked out of the "
             f"hand: reported lost after {out['track_lost_frame']} frames "
             f"({out['track_false_lost']} false alarms before)"
         )

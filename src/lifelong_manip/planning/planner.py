@@ -888,13 +888,11 @@ class ManipulationPlanner:
                     )
                     if give_back is None:
                         continue
-                    att_t = self._attached(taker, est_h, T_take)
                     fin = self._finish_place(
                         est_h, taker, T_obj_tool_r, q_take, pl, *place, other_q=self.home[giver]
                     )
                     if fin is None:
                         continue
-                    del att_t
                     hand = Handoff(
                         giver,
                         taker,
