@@ -370,3 +370,29 @@ def test_exclude_space_frees_only_unseen_voxels_in_the_boxes():
     untouched = ~before | ~in_wall
     np.testing.assert_array_equal(vol.tsdf[untouched], tsdf_before[untouched])
     assert vol.exclude_space([]) == 0
+
+
+def test_pockets_of_unseen_space_cut_off_from_the_object_are_freed():
+    cam, depth, mask = _box_views(1)[0]
+    frame = RGBDFrame(np.full((*depth.shape, 3), 128, np.uint8), depth, cam)
+    table = Plane.from_point_normal(np.zeros(3), np.array([0.0, 0.0, 1.0]))
+    vol = TSDFVolume.from_first_view(frame, mask, table, CFG)
+    assert vol.drop_detached_unseen() == 0  # one body: nothing to free
+    before = vol.conservative_mask().copy()
+    # An unseen pocket of 2 x 2 x 2 voxels in a corner of the grid, cut off from
+    # the object by observed free space around it.
+    free = np.zeros_like(before)
+    free[:6, :6, -6:] = True
+    vol.tsdf[free] = vol.truncation
+    vol.weight[free] = 1.0
+    vol.carved[free] = 1
+    pocket = np.zeros_like(before)
+    pocket[2:4, 2:4, -4:-2] = True
+    vol.weight[pocket] = 0.0
+    assert vol.conservative_mask()[pocket].all()
+    assert vol.drop_detached_unseen() == 8
+    after = vol.conservative_mask()
+    assert not after[pocket].any()
+    np.testing.assert_array_equal(after[~free], before[~free])  # the object's U is kept
+    # Nothing detached is left, whatever the threshold.
+    assert vol.drop_detached_unseen(min_fraction=1e-9) == 0

@@ -394,6 +394,7 @@ class TSDFEstimator:
         self.tracker = None
         self.T_world_obj: np.ndarray | None = None
         self._ee: np.ndarray | None = None
+        self._changed = True
 
     @classmethod
     def from_model(
@@ -417,6 +418,7 @@ class TSDFEstimator:
         self.T_world_obj = self.volume.T_world_obj.copy()
         self.tracker = None
         self._ee = None
+        self._changed = True
 
     def grasped(self, T_world_ee: np.ndarray) -> None:
         """The hand holds the object from this end-effector pose ``(4, 4)`` on."""
@@ -442,6 +444,7 @@ class TSDFEstimator:
             self.tracker = Tracker(self.volume, self.T_world_obj, self.rng, self.tracker_config)
         r = self.tracker.step(frame, prev, ee, exclude=robot_mask)
         self.T_world_obj = r.T_world_obj
+        self._changed = True
         ok = not r.lost and r.support >= self.tracker.config.min_support
         reason = r.reason if r.lost else ("" if ok else f"weak support {r.support:.2f}")
         return UpdateResult(
@@ -452,10 +455,20 @@ class TSDFEstimator:
         """:meth:`TSDFVolume.exclude_space` at the current pose; returns voxels freed."""
         if self.volume is None or self.T_world_obj is None:
             raise RuntimeError("exclude_space() before initialize()")
+        self._changed = True
         return self.volume.exclude_space(boxes, self.T_world_obj)
 
     def estimate(self) -> ObjectEstimate:
-        """:meth:`ObjectEstimate.from_tsdf` at the tracked pose."""
+        """:meth:`ObjectEstimate.from_tsdf` at the tracked pose.
+
+        Pockets of U that observed free space has cut off from the object since
+        the last estimate are dropped first (:meth:`TSDFVolume.drop_detached_unseen`).
+        """
         if self.volume is None or self.T_world_obj is None:
             raise RuntimeError("estimate() before initialize()")
+        if self._changed:
+            freed = self.volume.drop_detached_unseen()
+            if freed:
+                logger.debug("%d voxels of unseen space cut off from the object freed", freed)
+            self._changed = False
         return ObjectEstimate.from_tsdf(self.volume, self.T_world_obj)

@@ -508,6 +508,40 @@ class TSDFVolume:
         self.carved[hit] = 1
         return int(np.count_nonzero(hit))
 
+    def drop_detached_unseen(self, min_fraction: float = 0.01) -> int:
+        """Mark as free the pockets of U that observed free space cuts off from the object.
+
+        The object is one connected solid, so its material lies in the largest
+        26-connected component of U and the observed inside (behind the surface);
+        a pocket of unseen space joined to it by no such voxel (a few voxels
+        beside the suction cup that no view could see) holds none of it. Pockets
+        smaller than ``min_fraction`` of the largest component are marked free;
+        larger ones are kept (two large parts are more likely the object torn by a
+        tracking error than space it cannot be in).
+
+        Returns
+        -------
+        int
+            Voxels of U marked free.
+        """
+        from scipy import ndimage
+
+        unseen = self.conservative_mask()
+        body = unseen | ((self.weight > 0) & (self.tsdf < 0))
+        labels, n = ndimage.label(body, structure=np.ones((3, 3, 3), dtype=bool))
+        if n < 2:
+            return 0
+        sizes = np.bincount(labels.ravel())
+        sizes[0] = 0
+        small = np.flatnonzero((sizes > 0) & (sizes < min_fraction * sizes.max()))
+        if len(small) == 0:
+            return 0
+        hit = unseen & np.isin(labels, small)
+        self.tsdf[hit] = self.truncation
+        self.weight[hit] = np.maximum(self.weight[hit], 1.0)
+        self.carved[hit] = 1
+        return int(np.count_nonzero(hit))
+
     def _signed_height(self, table: Plane) -> np.ndarray:
         """Signed distance of every voxel centre to a world plane, ``(nx, ny, nz)``."""
         R, t = self.T_world_obj[:3, :3], self.T_world_obj[:3, 3]
