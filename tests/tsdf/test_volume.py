@@ -396,3 +396,25 @@ def test_pockets_of_unseen_space_cut_off_from_the_object_are_freed():
     np.testing.assert_array_equal(after[~free], before[~free])  # the object's U is kept
     # Nothing detached is left, whatever the threshold.
     assert vol.drop_detached_unseen(min_fraction=1e-9) == 0
+
+
+def test_the_estimator_frees_detached_pockets_only_when_asked():
+    from lifelong_manip.baseline import TSDFEstimator
+
+    cam, depth, mask = _box_views(1)[0]
+    frame = RGBDFrame(np.full((*depth.shape, 3), 128, np.uint8), depth, cam)
+    table = Plane.from_point_normal(np.zeros(3), np.array([0.0, 0.0, 1.0]))
+    volumes = []
+    for drop in (False, True):
+        vol = TSDFVolume.from_first_view(frame, mask, table, CFG)
+        vol.tsdf[:6, :6, -6:] = vol.truncation  # observed free space in a corner
+        vol.weight[:6, :6, -6:] = 1.0
+        vol.carved[:6, :6, -6:] = 1
+        vol.weight[2:4, 2:4, -4:-2] = 0.0  # an unseen pocket inside it
+        est = TSDFEstimator.from_model(
+            vol, vol.T_world_obj, np.random.default_rng(0), drop_pockets=drop
+        )
+        est.estimate()
+        volumes.append(vol)
+    assert volumes[0].conservative_mask()[2:4, 2:4, -4:-2].all()
+    assert not volumes[1].conservative_mask()[2:4, 2:4, -4:-2].any()

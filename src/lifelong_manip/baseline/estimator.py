@@ -384,12 +384,25 @@ class TSDFEstimator:
     rng : numpy.random.Generator
     tsdf_config : lifelong_manip.tsdf.TSDFConfig, optional
     tracker_config : lifelong_manip.pose.TrackerConfig, optional
+    drop_pockets : bool
+        Before each estimate, free the pockets of U that observed free space cuts
+        off from the object (:meth:`TSDFVolume.drop_detached_unseen`). Off by
+        default: in one paper-protocol run it saved four cracker boxes held
+        upright by the cup and lost more bleach bottles, and the pipeline's
+        figures are measured without it.
     """
 
-    def __init__(self, rng: np.random.Generator, tsdf_config=None, tracker_config=None) -> None:
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        tsdf_config=None,
+        tracker_config=None,
+        drop_pockets: bool = False,
+    ) -> None:
         self.rng = rng
         self.tsdf_config = tsdf_config
         self.tracker_config = tracker_config
+        self.drop_pockets = bool(drop_pockets)
         self.volume = None
         self.tracker = None
         self.T_world_obj: np.ndarray | None = None
@@ -398,14 +411,19 @@ class TSDFEstimator:
 
     @classmethod
     def from_model(
-        cls, volume, T_world_obj: np.ndarray, rng: np.random.Generator, tracker_config=None
+        cls,
+        volume,
+        T_world_obj: np.ndarray,
+        rng: np.random.Generator,
+        tracker_config=None,
+        drop_pockets: bool = False,
     ) -> TSDFEstimator:
         """An estimator around an existing model (e.g. one registered from the memory).
 
         ``volume`` is a :class:`~lifelong_manip.tsdf.TSDFVolume`, ``T_world_obj (4, 4)``
         its registered pose.
         """
-        est = cls(rng, volume.config, tracker_config)
+        est = cls(rng, volume.config, tracker_config, drop_pockets)
         est.volume = volume
         est.T_world_obj = _check_pose(T_world_obj, "T_world_obj")
         return est
@@ -461,12 +479,13 @@ class TSDFEstimator:
     def estimate(self) -> ObjectEstimate:
         """:meth:`ObjectEstimate.from_tsdf` at the tracked pose.
 
-        Pockets of U that observed free space has cut off from the object since
-        the last estimate are dropped first (:meth:`TSDFVolume.drop_detached_unseen`).
+        With ``drop_pockets``, pockets of U that observed free space has cut off
+        from the object since the last estimate are freed first
+        (:meth:`TSDFVolume.drop_detached_unseen`).
         """
         if self.volume is None or self.T_world_obj is None:
             raise RuntimeError("estimate() before initialize()")
-        if self._changed:
+        if self.drop_pockets and self._changed:
             freed = self.volume.drop_detached_unseen()
             if freed:
                 logger.debug("%d voxels of unseen space cut off from the object freed", freed)
