@@ -627,15 +627,19 @@ def render_inliers(
     except ValueError:  # the observed pixels all lie outside the image
         return inliers, drawn
     n_chunks = min(len(Ts), numba.get_num_threads())
-    _splat_inliers(
+    crop = np.ascontiguousarray(observed[r0:r1, c0:c1], dtype=np.float32)
+    _splat_counts(
         *model._kernel_arrays,
         Ts,
         intrinsics,
         window,
-        np.ascontiguousarray(observed[r0:r1, c0:c1], dtype=np.float32),
+        crop,
+        crop,
         np.float32(threshold),
+        np.float32(np.inf),
         inliers,
         drawn,
+        np.zeros(len(Ts), dtype=np.int64),
         n_chunks,
     )
     return inliers, drawn
@@ -703,7 +707,7 @@ def render_scores(
     if len(Ts) == 0:
         return inliers, through
     n_chunks = min(len(Ts), numba.get_num_threads())
-    _splat_scores(
+    _splat_counts(
         *model._kernel_arrays,
         Ts,
         intrinsics,
@@ -713,6 +717,7 @@ def render_scores(
         np.float32(threshold),
         np.float32(margin),
         inliers,
+        np.zeros(len(Ts), dtype=np.int64),
         through,
         n_chunks,
     )
@@ -804,33 +809,7 @@ def _drain_depth(buf, flat):
 
 
 @njit(parallel=True, fastmath=_EXACT, error_model="numpy", cache=True)
-def _splat_inliers(
-    soa, starts, cones, sphere, Ts, intr, window, observed, threshold, inliers, drawn, n_chunks
-):
-    """Inlier and drawn pixel counts of every pose (numba, prange over chunks of poses)."""
-    n_poses = Ts.shape[0]
-    h, w = observed.shape
-    obs = observed.reshape(h * w)
-    for chunk in prange(n_chunks):
-        buf, splats, flags = _scratch(starts, h, w)
-        for p in range(chunk * n_poses // n_chunks, (chunk + 1) * n_poses // n_chunks):
-            _render_pose(soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats, flags)
-            # Score and empty the whole image in one branch-free pass with unsigned
-            # indices, so that the loop vectorises.
-            n_in, n_drawn = 0, 0
-            for k in range(h * w):
-                q = numba.uint64(k)
-                d, o = buf[q], obs[q]
-                hit = d < _EMPTY
-                n_drawn += hit
-                n_in += hit & (o > 0) & (abs(d - o) < threshold)
-                buf[q] = _FAR
-            inliers[p] = n_in
-            drawn[p] = n_drawn
-
-
-@njit(parallel=True, fastmath=_EXACT, error_model="numpy", cache=True)
-def _splat_scores(
+def _splat_counts(
     soa,
     starts,
     cones,
@@ -843,10 +822,13 @@ def _splat_scores(
     threshold,
     margin,
     inliers,
+    drawn,
     through,
     n_chunks,
 ):
-    """Inlier and see-through counts of every pose (numba, prange over chunks of poses)."""
+    """Inlier, drawn and see-through pixel counts of every pose (numba, prange over
+    chunks of poses); ``margin = inf`` counts no see-through pixel.
+    """
     n_poses = Ts.shape[0]
     h, w = observed.shape
     obs = observed.reshape(h * w)
@@ -855,15 +837,19 @@ def _splat_scores(
         buf, splats, flags = _scratch(starts, h, w)
         for p in range(chunk * n_poses // n_chunks, (chunk + 1) * n_poses // n_chunks):
             _render_pose(soa, starts, cones, sphere, Ts[p], intr, window, w, buf, splats, flags)
-            n_in, n_through = 0, 0
+            # Score and empty the whole image in one branch-free pass with unsigned
+            # indices, so that the loop vectorises.
+            n_in, n_drawn, n_through = 0, 0, 0
             for k in range(h * w):
                 q = numba.uint64(k)
                 d, o, a = buf[q], obs[q], seen[q]
                 hit = d < _EMPTY
+                n_drawn += hit
                 n_in += hit & (o > 0) & (abs(d - o) < threshold)
                 n_through += hit & (a > 0) & (d < a - margin)
                 buf[q] = _FAR
             inliers[p] = n_in
+            drawn[p] = n_drawn
             through[p] = n_through
 
 
@@ -886,7 +872,7 @@ def _render_pose(soa, starts, cones, sphere, T, intr, window, w, buf, splats, fl
     ``buf`` holds ``h * w`` pixels (plus slack) of the RoI, row-major, and must be
     empty (:data:`_FAR`) on entry; pixels still above :data:`_EMPTY` afterwards
     are empty. The caller empties it again after use, in the pass that reads it
-    (:func:`_drain_depth`, the scoring in :func:`_splat_inliers`): tracking the
+    (:func:`_drain_depth`, the scoring in :func:`_splat_counts`): tracking the
     range each pose drew into, to clear only that, cost more in the setup loop
     than it saved.
     """
