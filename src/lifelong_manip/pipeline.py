@@ -681,7 +681,7 @@ class LifelongPipeline:
                             "lost the object"
                         )
                     return self._replan_from_hand(
-                        record, timer, estimator, action.giver, None, result.reason
+                        record, timer, estimator, action.giver, result.reason
                     )
                 raise _Failure(f"execution: {result.reason}")
             return None
@@ -771,7 +771,7 @@ class LifelongPipeline:
             return None
         why = f"the hold is {1000 * np.linalg.norm(d[:3, 3]):.1f} mm, {turn:.1f} deg from the plan"
         try:
-            return self._replan_from_hand(record, timer, estimator, arm, done, why)
+            return self._replan_from_hand(record, timer, estimator, arm, why)
         except _Failure:
             logger.info("%s: the planned rest is kept", why)
             return None
@@ -783,7 +783,7 @@ class LifelongPipeline:
         T_tool = self.robot.model.tool_pose(arm, state.joints[arm])
         return est, invert_transform(est.T_world_obj) @ T_tool
 
-    def _replan_from_hand(self, record, timer, estimator, arm: str, done, why: str) -> TaskPlan:
+    def _replan_from_hand(self, record, timer, estimator, arm: str, why: str) -> TaskPlan:
         """Plan the rest of the task for the object held by ``arm``; raise when none."""
         with timer("planning"):
             est, T_obj_tool = self._hold(estimator, arm)

@@ -387,9 +387,8 @@ class TSDFEstimator:
     drop_pockets : bool
         Before each estimate, free the pockets of U that observed free space cuts
         off from the object (:meth:`TSDFVolume.drop_detached_unseen`). Off by
-        default: in one paper-protocol run it saved four cracker boxes held
-        upright by the cup and lost more bleach bottles, and the pipeline's
-        figures are measured without it.
+        default: the pipeline's figures are measured without it (its effect on
+        the paper protocol is not yet settled).
     """
 
     def __init__(
