@@ -115,6 +115,16 @@ class PipelineConfig:
         Cluster centres per remembered object (paper: 64).
     delta : float or None
         Novelty threshold of recognition (None: the descriptor's default).
+    verify_delta : float
+        A remembered object nearer than this (cosine distance) but not nearer
+        than ``delta`` is still registered, and reused if the registration
+        passes its rejection tests: a face the memory has not seen yet looks
+        new to the features, not to the shape. With 0 (or anything up to
+        ``delta``) only the objects within ``delta`` are registered.
+    max_candidates : int
+        Remembered objects registered per task, nearest first (the one
+        recognised, then the next ones within ``verify_delta``) until one is
+        accepted.
     feature_views : int
         In-hand views whose features are kept per task, besides the first view.
     max_occlusion : float
@@ -155,6 +165,8 @@ class PipelineConfig:
     )
     k: int = 64
     delta: float | None = None
+    verify_delta: float = 0.12
+    max_candidates: int = 2
     feature_views: int = 8
     max_occlusion: float = 0.15
     mask_dilate_px: int = 5
@@ -173,6 +185,11 @@ class PipelineConfig:
         if self.k < 1 or self.feature_views < 0:
             raise ValueError(
                 f"need k >= 1 and feature_views >= 0, got {self.k}, {self.feature_views}"
+            )
+        if self.verify_delta < 0 or self.max_candidates < 1:
+            raise ValueError(
+                "need verify_delta >= 0 and max_candidates >= 1, got "
+                f"{self.verify_delta}, {self.max_candidates}"
             )
 
     @property
@@ -200,13 +217,18 @@ class TaskRecord:
     handoff, active_perception : bool
         Whether the task used each primitive.
     recognized_id : str or None
-        The memory id recognition answered (None: novel, or no memory).
+        The memory id recognition answered (None: novel, or no memory): the
+        registered candidate that was accepted, else the one within ``delta``
+        whose registration was rejected.
     recognition_distance : float or None
         Its cosine distance (the nearest one when novel).
     registered : bool or None
         The stored model was registered (None when nothing was recognised).
     rejection : str
         Why the registration was rejected.
+    candidates : list of dict
+        Every stored model registered in the task, in order: ``id``,
+        ``distance`` (cosine), ``accepted`` and ``reason`` (of a rejection).
     reused : bool
         The task ran on a stored model.
     memory_id : str or None
@@ -252,6 +274,7 @@ class TaskRecord:
     recognition_distance: float | None = None
     registered: bool | None = None
     rejection: str = ""
+    candidates: list[dict] = field(default_factory=list)
     reused: bool = False
     memory_id: str | None = None
     memory_author: str | None = None
@@ -490,20 +513,18 @@ class LifelongPipeline:
                 recognizer = Recognizer.from_memory(self.memory, **self._recognizer_args)
                 features.append(self._features(recognizer, frame.rgb, mask, frame.depth, frame))
                 result = recognizer.query_features(features[0])
+                nearest = recognizer.nearest_objects(features[0], cfg.max_candidates)
             record.recognition_distance = (
                 float(result.distance) if np.isfinite(result.distance) else None
             )
-            if not result.is_novel:
-                record.recognized_id = str(result.object_id)
-                record.memory_author = self._author(record.recognized_id)
-                self._progress("register")
-                with timer("registration"):
-                    reused = self._register(record, frame, mask, table)
-                if reused is not None:
-                    estimator = reused
-                    record.reused = True
-                    record.volume_used_m3 = float(estimator.estimate().volume)
-                    record.uncertainty_ratio = record.volume_used_m3 / record.volume_first_m3
+            reused = self._register_candidates(
+                record, timer, nearest, recognizer.delta, frame, mask, table
+            )
+            if reused is not None:
+                estimator = reused
+                record.reused = True
+                record.volume_used_m3 = float(estimator.estimate().volume)
+                record.uncertainty_ratio = record.volume_used_m3 / record.volume_first_m3
 
         views: list[tuple[np.ndarray, float]] = []
 
@@ -554,21 +575,56 @@ class LifelongPipeline:
             return None
         return str(name).split(" ")[0] if name else None
 
-    def _register(self, record: TaskRecord, frame, mask, table) -> TSDFEstimator | None:
-        """Register the recognised object's stored model; None when rejected."""
+    def _register_candidates(
+        self, record: TaskRecord, timer, nearest, delta: float, frame, mask, table
+    ) -> TSDFEstimator | None:
+        """Register the nearest stored models in turn; the first accepted one's estimator.
+
+        ``nearest`` is :meth:`Recognizer.nearest_objects`' list, nearest first;
+        those nearer than ``max(delta, verify_delta)`` are registered. An
+        accepted candidate becomes ``recognized_id``; when none is,
+        ``recognized_id`` stays the recognised one (within ``delta``, its
+        registration rejected) or None (novel). None: start a new model.
+        """
+        limit = max(delta, self.config.verify_delta)
+        for object_id, distance in nearest:
+            if distance >= limit:
+                break
+            object_id = str(object_id)
+            self._progress("register")
+            with timer("registration"):
+                estimator, reason = self._register(object_id, frame, mask, table)
+            accepted = estimator is not None
+            entry = {"id": object_id, "distance": float(distance), "accepted": accepted}
+            record.candidates.append(entry if accepted else entry | {"reason": reason})
+            if accepted:
+                if distance >= delta:
+                    logger.info(
+                        "%s at distance %.3f (threshold %.3f) verified by registration",
+                        object_id,
+                        distance,
+                        delta,
+                    )
+                record.recognized_id, record.recognition_distance = object_id, float(distance)
+                record.registered, record.rejection = True, ""
+                record.memory_author = self._author(object_id)
+                return estimator
+            if distance < delta and record.recognized_id is None:
+                record.recognized_id, record.registered, record.rejection = object_id, False, reason
+                record.memory_author = self._author(object_id)
+        return None
+
+    def _register(self, object_id: str, frame, mask, table) -> tuple[TSDFEstimator | None, str]:
+        """Register a stored model: its estimator, or None and why it was rejected."""
         cfg = self.config
         try:
-            volume = self.memory.load_model(record.recognized_id)
+            volume = self.memory.load_model(object_id)
         except (KeyError, ValueError, OSError) as err:
-            record.registered = False
-            record.rejection = f"stored model unreadable: {err}"
-            return None
+            return None, f"stored model unreadable: {err}"
         result = ParticleFilter(cfg.registration).estimate(volume, frame, mask, table, self.rng)
-        record.registered = bool(result.accepted)
         if not result.accepted:
-            record.rejection = result.reason
-            logger.info("registration of %s rejected: %s", record.recognized_id, result.reason)
-            return None
+            logger.info("registration of %s rejected: %s", object_id, result.reason)
+            return None, result.reason
         T_world_obj = self._refine(volume, frame, mask, result.T_world_obj)
         T_cam_obj = frame.camera.T_cam_world @ T_world_obj
         depth = np.ascontiguousarray(frame.depth, dtype=np.float32)
@@ -579,7 +635,7 @@ class LifelongPipeline:
         # As for a new model: at this pose, nothing of the object lies in the table,
         # the cell's boxes or outside the objects' area (only unseen voxels change).
         estimator.exclude_space(self._excluded_boxes())
-        return estimator
+        return estimator, ""
 
     def _refine(self, volume, frame: RGBDFrame, mask: np.ndarray, T_world_obj: np.ndarray):
         """The registered pose refined by point-to-plane ICP on the object's observed points.

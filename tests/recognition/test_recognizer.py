@@ -196,3 +196,30 @@ def test_default_deltas():
     assert default_delta(object()) == RESNET_DELTA
     assert Recognizer().delta == DEFAULT_DELTA
     assert isinstance(Recognizer().extractor, ColorShapeSizeExtractor)
+
+
+def test_nearest_objects_ranks_by_distance_whatever_the_threshold():
+    rng = np.random.default_rng(3)
+    centers = rng.normal(size=(6, 16)).astype(np.float32)
+    centers /= np.linalg.norm(centers, axis=1, keepdims=True)
+    rec = Recognizer(LabHistogramExtractor(), delta=1e-6)  # nothing is "recognised"
+    for i, name in enumerate(["a", "b", "c"]):
+        rec.set_object(name, centers[2 * i : 2 * i + 2])
+    query = (centers[3] + 0.3 * centers[0])[None]
+    query /= np.linalg.norm(query)
+    ranked = rec.nearest_objects(query, k=3)
+    pairs = {n: centers[2 * i : 2 * i + 2] for i, n in enumerate("abc")}
+    brute = {n: float(1 - (query @ c.T).max()) for n, c in pairs.items()}
+    assert [n for n, _ in ranked] == sorted(brute, key=brute.get)
+    assert ranked[0][0] == "b"
+    np.testing.assert_allclose([d for _, d in ranked], sorted(brute.values()), atol=1e-6)
+    res = rec.query_features(query)
+    assert res.is_novel and res.nearest_id == "b"
+    assert ranked[0][1] == pytest.approx(res.distance, abs=1e-6)
+    assert len(rec.nearest_objects(query, k=2)) == 2
+    assert len(rec.nearest_objects(query, k=10)) == 3
+    assert Recognizer(LabHistogramExtractor()).nearest_objects(query) == []
+    with pytest.raises(ValueError, match="k must be >= 1"):
+        rec.nearest_objects(query, k=0)
+    with pytest.raises(ValueError, match="features have D=3"):
+        rec.nearest_objects(np.ones((1, 3)))

@@ -337,6 +337,28 @@ class Recognizer:
         return object_id in self._index
 
     # ------------------------------------------------------------ queries
+    def _similarities(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """Checked query features ``(R, D)`` and the best similarity per centre ``(m,)``.
+
+        None when nothing is remembered.
+        """
+        f = np.asarray(features, dtype=np.float32)
+        if f.ndim != 2 or len(f) == 0:
+            raise ValueError(f"features must have shape (R >= 1, D), got {f.shape}")
+        if not np.all(np.isfinite(f)):
+            raise ValueError("features must be finite")
+        if not self._ids:
+            return None
+        if f.shape[1] != self._centers.shape[1]:
+            raise ValueError(f"features have D={f.shape[1]}, expected {self._centers.shape[1]}")
+        f = np.ascontiguousarray(f)
+        m_total, b = len(self._centers), self.block
+        best = np.empty(m_total, np.float32)  # best similarity over the rotations per centre
+        for s in range(0, m_total, b):
+            sim = f @ self._centers[s : s + b].T  # (R, m), one BLAS call
+            np.max(sim, axis=0, out=best[s : s + b])
+        return f, best
+
     def query_features(self, features: np.ndarray) -> RecognitionResult:
         """Recognise from the rotations' features (extraction excluded).
 
@@ -355,21 +377,10 @@ class Recognizer:
             If ``features`` is not ``(R >= 1, D)`` with the stored ``D``, or
             not finite.
         """
-        f = np.asarray(features, dtype=np.float32)
-        if f.ndim != 2 or len(f) == 0:
-            raise ValueError(f"features must have shape (R >= 1, D), got {f.shape}")
-        if not np.all(np.isfinite(f)):
-            raise ValueError("features must be finite")
-        if not self._ids:
+        checked = self._similarities(features)
+        if checked is None:
             return RecognitionResult(None, float("inf"), -1, float("inf"))
-        if f.shape[1] != self._centers.shape[1]:
-            raise ValueError(f"features have D={f.shape[1]}, expected {self._centers.shape[1]}")
-        f = np.ascontiguousarray(f)
-        m_total, b = len(self._centers), self.block
-        best = np.empty(m_total, np.float32)  # best similarity over the rotations per centre
-        for s in range(0, m_total, b):
-            sim = f @ self._centers[s : s + b].T  # (R, m), one BLAS call
-            np.max(sim, axis=0, out=best[s : s + b])
+        f, best = checked
         per_object = np.maximum.reduceat(best, self._starts)  # (O,)
         owner = int(np.argmax(per_object))
         sim_best = float(per_object[owner])
@@ -388,6 +399,35 @@ class Recognizer:
             "query: nearest %r at %.4f (rotation %d), next %.4f", nearest, dist, rot, second
         )
         return RecognitionResult(found, dist, rot, second, nearest)
+
+    def nearest_objects(self, features: np.ndarray, k: int = 2) -> list[tuple[Hashable, float]]:
+        """The ``k`` remembered objects nearest to a query, nearest first, whatever ``delta``.
+
+        Parameters
+        ----------
+        features : (R, D) float
+            As for :meth:`query_features`.
+        k : int
+            How many objects (fewer when fewer are remembered).
+
+        Returns
+        -------
+        list of (object_id, distance)
+            The cosine distance of each object's nearest centre over all rotations.
+
+        Raises
+        ------
+        ValueError
+            As :meth:`query_features`, or for ``k < 1``.
+        """
+        if k < 1:
+            raise ValueError(f"k must be >= 1, got {k}")
+        checked = self._similarities(features)
+        if checked is None:
+            return []
+        per_object = np.maximum.reduceat(checked[1], self._starts)  # (O,)
+        order = np.argsort(-per_object, kind="stable")[:k]
+        return [(self._ids[i], float(1.0 - per_object[i])) for i in order]
 
     @property
     def descriptor(self) -> str:
