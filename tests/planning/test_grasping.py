@@ -3,6 +3,7 @@
 from dataclasses import replace
 
 import numpy as np
+import pytest
 import trimesh
 
 from lifelong_manip.geometry.se3 import rotation_about_axis
@@ -155,3 +156,55 @@ def test_grid_subsample_keeps_one_point_per_cell():
     sub = grid_subsample(pts, 0.02)
     assert len(sub) == 125
     assert len(np.unique(np.floor(sub / 0.02), axis=0)) == 125
+
+
+def _cube_with_a_faint_layer():
+    """A 6 cm cube seen often (weight 64) with a faint second layer 1 cm under its top."""
+    from lifelong_manip.tsdf import TSDFConfig, TSDFVolume
+
+    cfg = TSDFConfig(voxel_size=0.002, truncation_voxels=5.0)
+    vol = TSDFVolume.from_bounds(np.full(3, -0.05), np.full(3, 0.05), cfg)
+    c = vol.voxel_centers(np.argwhere(np.ones(vol.shape, bool))).reshape(*vol.shape, 3)
+    d = np.max(np.abs(c), axis=-1) - 0.03
+    vol.tsdf[:] = np.clip(d, -vol.truncation, vol.truncation)
+    vol.weight[:] = 64.0
+    vol.carved[d > vol.truncation * 0.99] = 1
+    # A view fused 1 cm low, a few times: a thin positive sheet inside the cube.
+    inner = (np.abs(c[..., 0]) < 0.028) & (np.abs(c[..., 1]) < 0.028)
+    z = c[..., 2]
+    for lo, hi, value in ((0.014, 0.018, -0.003), (0.018, 0.022, 0.002), (0.022, 0.026, -0.003)):
+        sheet = inner & (z >= lo) & (z < hi)
+        vol.tsdf[sheet] = value
+        vol.weight[sheet] = 3.0
+    return vol
+
+
+def test_a_faint_second_layer_is_left_out_of_the_surface():
+    vol = _cube_with_a_faint_layer()
+    weights = vol.surface_weights(vol.surface_points()[0])
+    assert weights.max() == 64.0 and weights.min() == 3.0
+
+    def layer(est):
+        s = est.surface
+        middle = np.abs(s[:, :2]).max(axis=1) < 0.02
+        return np.count_nonzero(middle & (np.abs(s[:, 2] - 0.02) < 0.006))
+
+    everything = ObjectEstimate.from_tsdf(vol, np.eye(4), min_weight_fraction=0.0)
+    kept = ObjectEstimate.from_tsdf(vol, np.eye(4))
+    assert layer(everything) > 100 and layer(kept) == 0
+    # The top face is flat again for the cup; U and the box are unchanged.
+    assert len(suction_points(everything)) == 0
+    tops = np.array([s.point for s in suction_points(kept)])
+    assert len(tops) > 0 and np.allclose(tops[:, 2], 0.03, atol=0.002)
+    np.testing.assert_allclose(kept.box.extents, everything.box.extents, atol=1e-9)
+    assert kept.volume == everything.volume
+
+
+def test_a_one_view_model_keeps_its_whole_surface():
+    vol = _cube_with_a_faint_layer()
+    vol.weight[vol.weight > 0] = 1.0
+    a = ObjectEstimate.from_tsdf(vol, np.eye(4))
+    b = ObjectEstimate.from_tsdf(vol, np.eye(4), min_weight_fraction=0.0)
+    assert len(a.surface) == len(b.surface)
+    with pytest.raises(ValueError, match="min_weight_fraction must be >= 0"):
+        ObjectEstimate.from_tsdf(vol, np.eye(4), min_weight_fraction=-0.1)

@@ -104,15 +104,32 @@ class ObjectEstimate:
     # ------------------------------------------------------------ builders
     @classmethod
     def from_tsdf(
-        cls, volume: TSDFVolume, T_world_obj: np.ndarray, spacing: float = 0.005
+        cls,
+        volume: TSDFVolume,
+        T_world_obj: np.ndarray,
+        spacing: float = 0.005,
+        min_weight_fraction: float = 0.2,
     ) -> ObjectEstimate:
         """The estimate of a TSDF model: S its zero crossings, U its conservative volume.
 
-        ``shell`` and ``box`` bound S as well as U.
+        ``shell`` and ``box`` bound S as well as U. Zero crossings whose fused
+        weight is below ``min_weight_fraction`` times the median weight of S are
+        left out of S: a view fused at a pose a few millimetres off leaves a
+        faint second layer (inside a face, or stray points beside it) that
+        would make a face look uneven to a suction cup and an object thicker to
+        the fingers; the well-seen surface is kept. A model of one view (all
+        weights 1) keeps all of S. 0 keeps every crossing.
 
-        Raises ``ValueError`` when U is empty (nothing to plan with).
+        Raises ``ValueError`` when U is empty (nothing to plan with), or for a
+        negative ``min_weight_fraction``.
         """
+        if not min_weight_fraction >= 0:
+            raise ValueError(f"min_weight_fraction must be >= 0, got {min_weight_fraction}")
         points, normals, _ = volume.surface_points()
+        if min_weight_fraction > 0 and len(points):
+            w = volume.surface_weights(points)
+            keep = w >= min_weight_fraction * float(np.median(w))
+            points, normals = points[keep], normals[keep]
         hull = volume.conservative_hull()
         # Ô is S ∪ U: a thin part seen as free from one view and as surface from
         # another (the carved flag wins in U) still bounds the object.

@@ -241,6 +241,18 @@ class TSDFVolume:
         points = self.origin + self.voxel_size * grid
         return points, normals, colors
 
+    def surface_weights(self, points: np.ndarray) -> np.ndarray:
+        """The fused weight of the voxel nearest each object-frame point ``(n, 3)``, ``(n,)``.
+
+        For the points of :meth:`surface_points`: how many views saw the surface
+        there (capped at ``config.max_weight``). Points outside the grid take
+        the nearest voxel on its border.
+        """
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        grid = (points - self.origin) / self.voxel_size
+        idx = np.clip(np.round(grid).astype(np.int64), 0, np.array(self.shape) - 1)
+        return self.weight[idx[:, 0], idx[:, 1], idx[:, 2]].astype(np.float64)
+
     def _gradient(self, grid: np.ndarray) -> np.ndarray:
         """Unit TSDF gradients at fractional voxel coordinates ``(n, 3)`` (central differences)."""
         idx = np.clip(np.round(grid).astype(np.int64), 1, np.array(self.shape) - 2)
