@@ -189,8 +189,8 @@ def test_a_faint_second_layer_is_left_out_of_the_surface():
         middle = np.abs(s[:, :2]).max(axis=1) < 0.02
         return np.count_nonzero(middle & (np.abs(s[:, 2] - 0.02) < 0.006))
 
-    everything = ObjectEstimate.from_tsdf(vol, np.eye(4), min_weight_fraction=0.0)
-    kept = ObjectEstimate.from_tsdf(vol, np.eye(4))
+    everything = ObjectEstimate.from_tsdf(vol, np.eye(4))  # the default keeps it all
+    kept = ObjectEstimate.from_tsdf(vol, np.eye(4), min_weight_fraction=0.2)
     assert layer(everything) > 100 and layer(kept) == 0
     # The top face is flat again for the cup; U and the box are unchanged.
     assert len(suction_points(everything)) == 0
@@ -203,8 +203,8 @@ def test_a_faint_second_layer_is_left_out_of_the_surface():
 def test_a_one_view_model_keeps_its_whole_surface():
     vol = _cube_with_a_faint_layer()
     vol.weight[vol.weight > 0] = 1.0
-    a = ObjectEstimate.from_tsdf(vol, np.eye(4))
-    b = ObjectEstimate.from_tsdf(vol, np.eye(4), min_weight_fraction=0.0)
+    a = ObjectEstimate.from_tsdf(vol, np.eye(4), min_weight_fraction=0.2)
+    b = ObjectEstimate.from_tsdf(vol, np.eye(4))
     assert len(a.surface) == len(b.surface)
     with pytest.raises(ValueError, match="min_weight_fraction must be >= 0"):
         ObjectEstimate.from_tsdf(vol, np.eye(4), min_weight_fraction=-0.1)

@@ -108,17 +108,18 @@ class ObjectEstimate:
         volume: TSDFVolume,
         T_world_obj: np.ndarray,
         spacing: float = 0.005,
-        min_weight_fraction: float = 0.2,
+        min_weight_fraction: float = 0.0,
     ) -> ObjectEstimate:
         """The estimate of a TSDF model: S its zero crossings, U its conservative volume.
 
-        ``shell`` and ``box`` bound S as well as U. Zero crossings whose fused
-        weight is below ``min_weight_fraction`` times the median weight of S are
-        left out of S: a view fused at a pose a few millimetres off leaves a
-        faint second layer (inside a face, or stray points beside it) that
-        would make a face look uneven to a suction cup and an object thicker to
-        the fingers; the well-seen surface is kept. A model of one view (all
-        weights 1) keeps all of S. 0 keeps every crossing.
+        ``shell`` and ``box`` bound S as well as U. With ``min_weight_fraction``
+        above 0, zero crossings whose fused weight is below that fraction of the
+        median weight of S are left out of S: a view fused at a pose a few
+        millimetres off leaves a faint second layer (inside a face, or stray
+        points beside it) that makes a face look uneven to a suction cup and an
+        object thicker to the fingers. It also drops real surface seen in few
+        frames, and the pipeline does not use it (the default 0 keeps every
+        crossing). A model of one view (all weights 1) keeps all of S.
 
         Raises ``ValueError`` when U is empty (nothing to plan with), or for a
         negative ``min_weight_fraction``.
