@@ -67,7 +67,7 @@ def test_a_near_miss_of_the_features_is_verified_by_registration(tmp_path):
 
 def test_a_rejected_near_miss_leaves_the_object_novel(tmp_path):
     pipe, tried = _pipeline(tmp_path, set())
-    record, est = _run(pipe, [("a", 0.10), ("b", 0.12)])
+    record, est = _run(pipe, [("a", 0.10), ("b", 0.115)])
     assert est is None and tried == ["a", "b"]
     assert record.recognized_id is None and record.registered is None
     assert len(record.candidates) == 2
@@ -83,7 +83,7 @@ def test_a_rejected_recognition_stays_the_answer_when_nothing_is_accepted(tmp_pa
 
 def test_objects_beyond_both_thresholds_are_not_registered(tmp_path):
     pipe, tried = _pipeline(tmp_path, {"a"})
-    record, est = _run(pipe, [("a", 0.16)])
+    record, est = _run(pipe, [("a", 0.12), ("b", 0.16)])  # verify_delta 0.12 is exclusive
     assert est is None and tried == [] and record.candidates == []
     assert record.recognized_id is None and record.registered is None
 
