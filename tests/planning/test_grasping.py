@@ -130,17 +130,25 @@ def test_the_margin_is_kept_from_the_walls_not_from_the_floor_or_open_top():
         assert region.contains(world, tol=1e-9).all()
 
 
-def test_a_tsdf_estimate_bounds_its_surface_where_carving_removed_u():
+def _seen_cube(voxel_size, truncation_voxels, weight):
+    """A 6 cm cube's TSDF, seen all round (inside negative, outside positive and carved).
+
+    Returns the volume and its voxel centres ``(nx, ny, nz, 3)``.
+    """
     from lifelong_manip.tsdf import TSDFConfig, TSDFVolume
 
-    cfg = TSDFConfig(voxel_size=0.004, truncation_voxels=3.0)
+    cfg = TSDFConfig(voxel_size=voxel_size, truncation_voxels=truncation_voxels)
     vol = TSDFVolume.from_bounds(np.full(3, -0.05), np.full(3, 0.05), cfg)
     centres = vol.voxel_centers(np.argwhere(np.ones(vol.shape, bool))).reshape(*vol.shape, 3)
-    # A 6 cm cube, seen all round: inside negative, outside positive.
     d = np.max(np.abs(centres), axis=-1) - 0.03
     vol.tsdf[:] = np.clip(d, -vol.truncation, vol.truncation)
-    vol.weight[:] = 1.0
+    vol.weight[:] = weight
     vol.carved[d > vol.truncation * 0.99] = 1
+    return vol, centres
+
+
+def test_a_tsdf_estimate_bounds_its_surface_where_carving_removed_u():
+    vol, centres = _seen_cube(0.004, 3.0, 1.0)
     # One view saw the cube's top 2 cm as free (a tracking error): U loses it, S keeps it.
     vol.carved[centres[..., 2] > 0.01] = 1
     est = ObjectEstimate.from_tsdf(vol, np.eye(4))
@@ -160,15 +168,7 @@ def test_grid_subsample_keeps_one_point_per_cell():
 
 def _cube_with_a_faint_layer():
     """A 6 cm cube seen often (weight 64) with a faint second layer 1 cm under its top."""
-    from lifelong_manip.tsdf import TSDFConfig, TSDFVolume
-
-    cfg = TSDFConfig(voxel_size=0.002, truncation_voxels=5.0)
-    vol = TSDFVolume.from_bounds(np.full(3, -0.05), np.full(3, 0.05), cfg)
-    c = vol.voxel_centers(np.argwhere(np.ones(vol.shape, bool))).reshape(*vol.shape, 3)
-    d = np.max(np.abs(c), axis=-1) - 0.03
-    vol.tsdf[:] = np.clip(d, -vol.truncation, vol.truncation)
-    vol.weight[:] = 64.0
-    vol.carved[d > vol.truncation * 0.99] = 1
+    vol, c = _seen_cube(0.002, 5.0, 64.0)
     # A view fused 1 cm low, a few times: a thin positive sheet inside the cube.
     inner = (np.abs(c[..., 0]) < 0.028) & (np.abs(c[..., 1]) < 0.028)
     z = c[..., 2]
