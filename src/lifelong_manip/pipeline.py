@@ -116,15 +116,15 @@ class PipelineConfig:
     delta : float or None
         Novelty threshold of recognition (None: the descriptor's default).
     verify_delta : float
-        A remembered object nearer than this (cosine distance) but not nearer
-        than ``delta`` is still registered, and reused if the registration
-        passes its rejection tests: a face the memory has not seen yet looks
-        new to the features, not to the shape. With 0 (or anything up to
-        ``delta``) only the objects within ``delta`` are registered.
+        The nearest remembered object, when nearer than this (cosine distance)
+        but not nearer than ``delta``, is still registered, and reused if the
+        registration passes its rejection tests: a face the memory has not seen
+        yet looks new to the features, not to the shape. With 0 (or anything up
+        to ``delta``) only the objects within ``delta`` are registered.
     max_candidates : int
-        Remembered objects registered per task, nearest first (the one
-        recognised, then the next ones within ``verify_delta``) until one is
-        accepted.
+        Remembered objects registered per task, nearest first, until one is
+        accepted: the nearest (within ``verify_delta``), then the next ones
+        within ``delta``.
     feature_views : int
         In-hand views whose features are kept per task, besides the first view.
     max_occlusion : float
@@ -512,11 +512,8 @@ class LifelongPipeline:
             with timer("recognition"):
                 recognizer = Recognizer.from_memory(self.memory, **self._recognizer_args)
                 features.append(self._features(recognizer, frame.rgb, mask, frame.depth, frame))
-                result = recognizer.query_features(features[0])
                 nearest = recognizer.nearest_objects(features[0], cfg.max_candidates)
-            record.recognition_distance = (
-                float(result.distance) if np.isfinite(result.distance) else None
-            )
+            record.recognition_distance = float(nearest[0][1]) if nearest else None
             reused = self._register_candidates(
                 record, timer, nearest, recognizer.delta, frame, mask, table
             )
@@ -580,15 +577,17 @@ class LifelongPipeline:
     ) -> TSDFEstimator | None:
         """Register the nearest stored models in turn; the first accepted one's estimator.
 
-        ``nearest`` is :meth:`Recognizer.nearest_objects`' list, nearest first;
-        those nearer than ``max(delta, verify_delta)`` are registered. An
-        accepted candidate becomes ``recognized_id``; when none is,
+        ``nearest`` is :meth:`Recognizer.nearest_objects`' list, nearest first.
+        The nearest is registered when nearer than ``max(delta, verify_delta)``;
+        after a rejection, the next ones only when nearer than ``delta`` (an
+        object the features do not recognise is verified only as the nearest:
+        behind a rejected one it was a bottle's model accepted for another
+        bottle). An accepted candidate becomes ``recognized_id``; when none is,
         ``recognized_id`` stays the recognised one (within ``delta``, its
         registration rejected) or None (novel). None: start a new model.
         """
-        limit = max(delta, self.config.verify_delta)
-        for object_id, distance in nearest:
-            if distance >= limit:
+        for rank, (object_id, distance) in enumerate(nearest):
+            if distance >= (max(delta, self.config.verify_delta) if rank == 0 else delta):
                 break
             object_id = str(object_id)
             self._progress("register")

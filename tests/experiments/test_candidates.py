@@ -48,14 +48,21 @@ def test_the_recognised_model_accepted_is_used(tmp_path):
     assert record.candidates == [{"id": "a", "distance": 0.03, "accepted": True}]
 
 
-def test_a_rejected_recognition_tries_the_next_near_object(tmp_path):
+def test_a_rejected_recognition_tries_the_next_recognised_object(tmp_path):
     pipe, tried = _pipeline(tmp_path, {"b"})
-    record, est = _run(pipe, [("a", 0.05), ("b", 0.11)])
+    record, est = _run(pipe, [("a", 0.05), ("b", 0.065)])
     assert est == "estimator of b" and tried == ["a", "b"]
-    assert record.recognized_id == "b" and record.recognition_distance == 0.11
+    assert record.recognized_id == "b" and record.recognition_distance == 0.065
     assert record.registered is True and record.rejection == ""
     assert [c["accepted"] for c in record.candidates] == [False, True]
     assert record.candidates[0]["reason"] == "a explains too little"
+
+
+def test_behind_a_rejection_a_near_miss_is_not_verified(tmp_path):
+    pipe, tried = _pipeline(tmp_path, {"b"})
+    record, est = _run(pipe, [("a", 0.05), ("b", 0.11)])
+    assert est is None and tried == ["a"]
+    assert record.recognized_id == "a" and record.registered is False
 
 
 def test_a_near_miss_of_the_features_is_verified_by_registration(tmp_path):
@@ -66,16 +73,16 @@ def test_a_near_miss_of_the_features_is_verified_by_registration(tmp_path):
 
 
 def test_a_rejected_near_miss_leaves_the_object_novel(tmp_path):
-    pipe, tried = _pipeline(tmp_path, set())
+    pipe, tried = _pipeline(tmp_path, {"b"})
     record, est = _run(pipe, [("a", 0.10), ("b", 0.115)])
-    assert est is None and tried == ["a", "b"]
+    assert est is None and tried == ["a"]
     assert record.recognized_id is None and record.registered is None
-    assert len(record.candidates) == 2
+    assert len(record.candidates) == 1 and record.candidates[0]["accepted"] is False
 
 
 def test_a_rejected_recognition_stays_the_answer_when_nothing_is_accepted(tmp_path):
     pipe, _ = _pipeline(tmp_path, set())
-    record, est = _run(pipe, [("a", 0.05), ("b", 0.12)])
+    record, est = _run(pipe, [("a", 0.05), ("b", 0.06)])
     assert est is None
     assert record.recognized_id == "a" and record.registered is False
     assert record.rejection == "a explains too little"
@@ -89,10 +96,10 @@ def test_objects_beyond_both_thresholds_are_not_registered(tmp_path):
 
 
 def test_verification_off_registers_only_recognised_objects(tmp_path):
-    pipe, tried = _pipeline(tmp_path, {"b"}, verify_delta=0.0)
-    record, est = _run(pipe, [("a", 0.05), ("b", 0.09)])
-    assert est is None and tried == ["a"]
-    assert record.recognized_id == "a" and record.registered is False
+    pipe, tried = _pipeline(tmp_path, {"a"}, verify_delta=0.0)
+    record, est = _run(pipe, [("a", 0.09)])
+    assert est is None and tried == []
+    assert record.recognized_id is None and record.registered is None
 
 
 def test_candidate_settings_are_checked():
