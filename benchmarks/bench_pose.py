@@ -49,6 +49,11 @@ a calibration does not render them again; the simulator's truth only scores.
   the box. Errors are means over all held frames against the simulator's truth;
   ``track_fps`` counts the mask, tracking and fusion, not the simulator;
   ``track_mask_ms`` is the mask's share per frame.
+  ``track_model_mm``: the 90th percentile distance of the fused model's surface
+  points from the true surface (layers fused at wrong poses lie off it).
+  ``*_filter_only``: the same runs (same poses of the box) with the tracker
+  fusing at the particle filter's pose, without the ICP refinement
+  (``TrackerConfig.refine=None``, the paper's tracker).
   ``track_false_lost``: frames wrongly reported lost while held.
   ``track_lost_frame``: the cup then lets go while the arm turns back; the most
   frames the tracker took to report the box lost over the runs (-1: one never did).
@@ -69,13 +74,15 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from _common import cpu_model  # benchmarks/ is on sys.path when run as a script
 from lifelong_manip.baseline import TSDFEstimator
 from lifelong_manip.geometry.camera import CameraModel
+from lifelong_manip.geometry.chamfer import nearest_distances
 from lifelong_manip.geometry.frame import RGBDFrame
 from lifelong_manip.geometry.plane import Plane
-from lifelong_manip.geometry.se3 import make_transform
+from lifelong_manip.geometry.se3 import make_transform, transform_points
 from lifelong_manip.geometry.so3 import random_rotations
 from lifelong_manip.perception import find_table, segment_object
 from lifelong_manip.pipeline import PipelineConfig
@@ -440,8 +447,11 @@ def _suction_look(planner, est, q_home):
     raise RuntimeError("no suction pick with a turn in front of the camera for the benchmark")
 
 
-def tracking(fps: float, rng):
+def tracking(fps: float, rng, refine: bool = True):
     """In-hand tracking as the pipeline sees it, on the cracker box.
+
+    With ``refine`` False the tracker fuses at the particle filter's pose alone
+    (``TrackerConfig.refine=None``, the paper's tracker), not at its ICP refinement.
 
     The suction arm picks the box (physics), lifts it and turns it 180 degrees in
     front of the camera; every frame from the grasp on, the robot is masked out by
@@ -450,10 +460,14 @@ def tracking(fps: float, rng):
     the suction lets go while the arm turns back: the tracker must say it lost the
     box. Returns mean errors (mm, deg) against the simulator's truth, frames
     tracked, frames per second of masking + tracking + fusion, false "lost"
-    reports while held, the frames it took to report the drop (-1: never) and
-    the mask's milliseconds per frame.
+    reports while held, the frames it took to report the drop (-1: never), the
+    mask's milliseconds per frame and the 90th percentile distance (mm) of the
+    fused model's surface points from the true surface at the last held frame
+    (layers fused at wrong poses lie off it, in the box's frame).
     """
     pipe = PipelineConfig()
+    if not refine:
+        pipe = replace(pipe, tracker=replace(pipe.tracker, refine=None))
     with SimWorld() as world:
         robot = SimRobot(world, rng)
         robot.reset()
@@ -510,6 +524,14 @@ def tracking(fps: float, rng):
             after[0] += 1
             return not lost[-1]
 
+        # The model against the true surface, in the box's frame (the model's frame
+        # is T_asset_model in it, exactly: the model was built at that pose).
+        points, _, _ = estimator.volume.surface_points()
+        truth_points, _ = trimesh.sample.sample_surface_even(
+            world.judge.object_mesh(body, frame="object"), 100_000, seed=0
+        )
+        off = nearest_distances(transform_points(T_asset_model, points), truth_points)
+        model_mm = 1000 * np.quantile(off, 0.9)
         robot.follow_path(arm, look.turn[::-1], on_drop, fps)
     errors = np.array(errors[:held_frames])
     return (
@@ -520,6 +542,7 @@ def tracking(fps: float, rng):
         int(sum(lost[:held_frames])),
         after[0] if lost[-1] else -1,
         1000 * masking[0] / max(len(lost), 1),
+        float(model_mm),
     )
 
 
@@ -579,8 +602,19 @@ def main() -> None:
             out.update(speed(frames["cracker_box"], rng))
 
     if not args.calibrate and not args.skip_track:
-        runs = [tracking(args.track_fps, rng) for _ in range(args.track_runs)]
+        # Each run with and without the ICP refinement, on the same pose of the box.
+        seeds = rng.integers(0, 2**31, args.track_runs)
+        runs = [tracking(args.track_fps, np.random.default_rng(s)) for s in seeds]
+        plain = [tracking(args.track_fps, np.random.default_rng(s), False) for s in seeds]
         frames_held = [r[2] for r in runs]
+        plain_held = [r[2] for r in plain]
+        out.update(
+            track_model_mm=float(np.mean([r[7] for r in runs])),
+            track_err_mm_filter_only=float(np.average([r[0] for r in plain], weights=plain_held)),
+            track_err_deg_filter_only=float(np.average([r[1] for r in plain], weights=plain_held)),
+            track_model_mm_filter_only=float(np.mean([r[7] for r in plain])),
+            track_fps_filter_only=float(sum(plain_held) / sum(r[2] / r[3] for r in plain)),
+        )
         out.update(
             track_err_mm=float(np.average([r[0] for r in runs], weights=frames_held)),
             track_err_deg=float(np.average([r[1] for r in runs], weights=frames_held)),
@@ -647,6 +681,14 @@ def main() -> None:
             f"hand: reported lost after {out['track_lost_frame']} frames "
             f"({out['track_false_lost']} false alarms before)"
         )
+        print(f"  {'':34s} {'refined by ICP':>16s} {'filter only':>12s}")
+        for key in ("track_err_mm", "track_err_deg"):
+            print(f"  {key:34s} {out[key]:16.2f} {out[key + '_filter_only']:12.2f}")
+        print(
+            f"  {'track_model_mm (model off surface, q90)':34s} {out['track_model_mm']:16.2f} "
+            f"{out['track_model_mm_filter_only']:12.2f}"
+        )
+        print(f"  {'track_fps':34s} {out['track_fps']:16.1f} {out['track_fps_filter_only']:12.1f}")
     out.pop("roi")
     print(json.dumps(out))
 

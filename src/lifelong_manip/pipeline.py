@@ -42,8 +42,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .baseline.estimator import ObjectEstimator, OccupancyEstimator, TSDFEstimator
-from .baseline.icp import ICPConfig, icp_point_to_plane
 from .geometry.frame import RGBDFrame
+from .geometry.icp import ICPConfig, icp_point_to_plane
 from .geometry.se3 import invert_transform
 from .memory import ObjectMemory
 from .perception import find_table, segment_object

@@ -188,7 +188,7 @@ def _imports(path: Path) -> list[str]:
 
 def test_the_baseline_has_no_access_to_an_object_memory():
     files = sorted(BASELINE_DIR.glob("*.py"))
-    assert len(files) >= 4
+    assert len(files) >= 3  # __init__, estimator, occupancy
     for path in files:
         text = path.read_text()
         for name in _imports(path):

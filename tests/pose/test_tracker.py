@@ -90,6 +90,36 @@ def test_tracker_follows_a_scripted_in_hand_motion(in_hand):
     assert tracker.volume.weight.max() > 1  # the frames were fused into the model
 
 
+def _track(in_hand, config, seed=0):
+    asset, poses, ee, frames, n_held = in_hand
+    tracker = Tracker(_box_model(asset.mesh.extents), poses[0], np.random.default_rng(seed), config)
+    results = [tracker.step(frames[k], ee[k - 1], ee[k]) for k in range(1, n_held)]
+    errors = np.array([pose_errors(r.T_world_obj, poses[k + 1]) for k, r in enumerate(results)])
+    return results, errors
+
+
+def test_icp_refinement_tightens_the_pose_that_is_fused(in_hand):
+    # The same frames with the filter alone (the paper's tracker) and refined by ICP.
+    plain, plain_err = _track(in_hand, TrackerConfig(n_particles=150, refine=None))
+    refined, refined_err = _track(in_hand, TrackerConfig(n_particles=150))
+    assert not any(r.refined for r in plain)
+    assert all(r.refined for r in refined)  # every frame here is well supported
+    assert refined_err[:, 0].mean() < 0.3 * plain_err[:, 0].mean()
+    assert refined_err[:, 0].max() < 0.003
+    assert refined_err[:, 1].mean() < 0.3 * plain_err[:, 1].mean()
+
+
+def test_icp_refinement_keeps_the_filter_pose_when_the_fit_runs_off(in_hand):
+    # A correction cap under the filter's error: ICP's result is refused, the
+    # filter's pose stands and the frame is still tracked and fused.
+    from lifelong_manip.geometry import ICPConfig
+
+    tight = ICPConfig(max_distance=0.01, max_correction_m=1e-5, max_correction_rad=1e-5)
+    results, _ = _track(in_hand, TrackerConfig(n_particles=150, refine=tight))
+    assert not any(r.refined for r in results)
+    assert not any(r.lost for r in results)
+
+
 def test_tracker_reports_an_object_knocked_out_of_the_hand(in_hand):
     asset, poses, ee, frames, n_held = in_hand
     config = TrackerConfig(n_particles=150)

@@ -2,8 +2,8 @@
 
 - :mod:`.occupancy`: :class:`OccupancyGrid` (occupied / free / unseen cells in the
   object frame, initialised from the first view like the TSDF model);
-- :mod:`.icp`: point-to-plane ICP of the observed object points against the
-  grid's occupied cells;
+- :mod:`lifelong_manip.geometry.icp`: point-to-plane ICP of the observed object
+  points against the grid's occupied cells (re-exported here);
 - :mod:`.estimator`: the :class:`ObjectEstimator` interface both systems plug into
   the pipeline through, the baseline's :class:`OccupancyEstimator` and the
   proposed system's :class:`TSDFEstimator`.
@@ -11,6 +11,7 @@
 The baseline reads and writes no object memory (``tests/baseline`` checks it).
 """
 
+from ..geometry.icp import ICPConfig, ICPResult, icp_point_to_plane
 from .estimator import (
     ObjectEstimator,
     OccupancyEstimator,
@@ -18,7 +19,6 @@ from .estimator import (
     TSDFEstimator,
     UpdateResult,
 )
-from .icp import ICPConfig, ICPResult, icp_point_to_plane
 from .occupancy import FREE, OCCUPIED, UNSEEN, OccupancyConfig, OccupancyGrid
 
 __all__ = [

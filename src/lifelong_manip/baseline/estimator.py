@@ -23,7 +23,7 @@ Two implementations:
 
 - :class:`OccupancyEstimator`, the baseline of Mitash et al. 2020: an
   :class:`~lifelong_manip.baseline.occupancy.OccupancyGrid` tracked by
-  point-to-plane ICP (:mod:`lifelong_manip.baseline.icp`). Every object is new:
+  point-to-plane ICP (:mod:`lifelong_manip.geometry.icp`). Every object is new:
   it takes no object memory and imports nothing from :mod:`lifelong_manip.memory`.
 - :class:`TSDFEstimator`, the proposed system's adapter around
   :class:`~lifelong_manip.tsdf.TSDFVolume` and :class:`~lifelong_manip.pose.Tracker`
@@ -41,11 +41,11 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from ..geometry.frame import RGBDFrame
+from ..geometry.icp import ICPConfig, depth_points_and_normals, icp_point_to_plane
 from ..geometry.plane import Plane
 from ..geometry.se3 import invert_transform
 from ..planning.estimate import ObjectEstimate
 from ..pose.tracker import pixel_points, pixels_in_box
-from .icp import ICPConfig, icp_point_to_plane
 from .occupancy import FREE, OccupancyConfig, OccupancyGrid
 
 __all__ = [
@@ -275,7 +275,7 @@ class OccupancyEstimator:
         if robot_mask is not None:
             depth = np.where(robot_mask, np.float32(0.0), depth)
         obj_mask = self._pixels_in_grid(depth, camera, predicted)
-        source, normals = _points_and_normals(depth, camera, obj_mask)
+        source, normals = depth_points_and_normals(depth, camera, obj_mask)
         R = camera.T_world_cam[:3, :3]
         result = icp_point_to_plane(
             source @ R.T + camera.T_world_cam[:3, 3],
@@ -331,49 +331,6 @@ class OccupancyEstimator:
             free = self.grid.state[index[:, 0], index[:, 1], index[:, 2]] == FREE
             mask[v[free | ~inside], u[free | ~inside]] = False
         return mask
-
-
-def _points_and_normals(
-    depth, camera, mask, max_jump: float = 0.02, step: int = 3, drop_edges: bool = False
-):
-    """Camera-frame points and unit normals ``(n, 3), (n, 3)`` of the mask's pixels.
-
-    Normals from central differences ``step`` pixels wide of the back-projected
-    depth image, turned towards the camera; pixels whose four neighbours are not
-    all valid and within ``max_jump`` (m) of their depth are left out with
-    ``drop_edges`` (a depth camera blurs its edges: near a silhouette a pixel may
-    carry its neighbour's depth, and a face seen edge-on is all edge), or get the
-    viewing direction as normal. Vectorised
-    numpy over the mask's bounding box.
-    """
-    v, u = np.nonzero(mask)
-    if len(v) == 0:
-        return np.zeros((0, 3)), np.zeros((0, 3))
-    v0, v1 = max(v.min() - 1, 0), min(v.max() + 2, depth.shape[0])
-    u0, u1 = max(u.min() - 1, 0), min(u.max() + 2, depth.shape[1])
-    s = int(step)
-    z = np.zeros((v1 - v0 + 2 * s, u1 - u0 + 2 * s))
-    z[s:-s, s:-s] = depth[v0:v1, u0:u1]
-    vv, uu = np.mgrid[v0 - s : v1 + s, u0 - s : u1 + s]
-    P = np.stack([(uu - camera.cx) / camera.fx * z, (vv - camera.cy) / camera.fy * z, z], -1)
-    a, b = v - v0 + s, u - u0 + s
-    pts = P[a, b]
-    dx = P[a, b + s] - P[a, b - s]
-    dy = P[a + s, b] - P[a - s, b]
-    n = np.cross(dx, dy)
-    zc = z[a, b]
-    good = np.ones(len(a), bool)
-    for da, db in ((0, s), (0, -s), (s, 0), (-s, 0)):
-        zn = z[a + da, b + db]
-        good &= (zn > 0) & (np.abs(zn - zc) < max_jump)
-    norm = np.linalg.norm(n, axis=1)
-    good &= norm > 0
-    view = -pts / np.linalg.norm(pts, axis=1, keepdims=True)
-    n = np.where(good[:, None], n / np.where(norm > 0, norm, 1.0)[:, None], view)
-    n[np.einsum("ij,ij->i", n, view) < 0] *= -1
-    if drop_edges:
-        return pts[good], n[good]
-    return pts, n
 
 
 class TSDFEstimator:

@@ -1,4 +1,4 @@
-"""Geometry shared by every module: SE(3), SO(3) sampling, cameras, boxes, Chamfer, planes.
+"""Geometry shared by every module: SE(3), SO(3) sampling, cameras, boxes, Chamfer, planes, ICP.
 
 Poses are ``(4, 4)`` float64 matrices ``T_a_b`` (``p_a = T_a_b @ p_b``), quaternions
 are ``(x, y, z, w)`` scalar last, and twists are ``(v, omega)`` translation first; see
@@ -6,6 +6,7 @@ are ``(x, y, z, w)`` scalar last, and twists are ``(v, omega)`` translation firs
 """
 
 from .chamfer import chamfer_one_sided, chamfer_symmetric, nearest_distances
+from .icp import ICPConfig, ICPResult, depth_points_and_normals, icp_point_to_plane
 from .obb import OrientedBox
 from .plane import Plane, fit_plane_ransac
 from .se3 import (
@@ -37,12 +38,16 @@ from .camera import CameraModel
 
 __all__ = [
     "CameraModel",
+    "ICPConfig",
+    "ICPResult",
     "OrientedBox",
     "Plane",
     "chamfer_one_sided",
     "chamfer_symmetric",
     "compose",
+    "depth_points_and_normals",
     "fit_plane_ransac",
+    "icp_point_to_plane",
     "invert_transform",
     "look_at",
     "make_transform",

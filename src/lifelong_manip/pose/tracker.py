@@ -10,7 +10,16 @@ The particle filter of Algorithm 1 with the paper's four changes:
    ``u_t x_{t-1}``, grown by 30 %;
 4. no rejection tests.
 
-Our addition: the tracker notices when it has lost the object. After each step
+Our additions. Before a frame is fused, the filter's pose is refined by
+point-to-plane ICP (:func:`lifelong_manip.geometry.icp_point_to_plane`) of the
+frame's object points to the model's surface, with the filter's pose as prior
+(``TrackerConfig.refine``). The filter alone is good to a few millimetres and
+degrees in the hand; a view fused that far off lays a second surface a few
+millimetres beside the first (the truncation band is 5 mm), which makes the
+model thicker than the object. The ICP result is kept only when it converges
+near the filter's pose; otherwise the filter's pose stands.
+
+And the tracker notices when it has lost the object. After each step
 the estimate is rendered once and compared with the frame: its *support* is the
 fraction of the model's rendered pixels (with a valid observed depth) that the
 observation confirms within ``d_thres``. When the support stays under
@@ -35,6 +44,7 @@ import numba as nb
 import numpy as np
 
 from ..geometry.frame import RGBDFrame
+from ..geometry.icp import ICPConfig, depth_points_and_normals, icp_point_to_plane
 from ..geometry.se3 import invert_transform, make_transform, se3_exp
 from ..tsdf.render import SplatModel, render_depth, render_inliers
 from ..tsdf.volume import TSDFVolume
@@ -83,6 +93,12 @@ class TrackerConfig:
         rendered pixels is a bad fit (and is not fused).
     lost_after : int
         Bad fits in a row after which the object is reported lost.
+    refine : ICPConfig or None
+        The point-to-plane ICP that refines each well-supported frame's pose
+        before it is fused (target: the model's surface facing the camera;
+        source: the frame's object pixels with normals from the depth image;
+        prior: the filter's pose). ``None`` fuses at the filter's pose (the
+        paper's tracker). ``benchmarks/bench_pose.py`` compares the two.
     """
 
     n_particles: int = 200
@@ -95,6 +111,9 @@ class TrackerConfig:
     estimate_top: int = 3
     min_support: float = 0.4
     lost_after: int = 2
+    refine: ICPConfig | None = ICPConfig(
+        max_distance=0.01, prior_sigma_m=0.004, prior_sigma_rad=float(np.deg2rad(2.0))
+    )
 
     def __post_init__(self) -> None:
         if self.n_particles < 1:
@@ -136,6 +155,8 @@ class TrackResult:
         then the prediction from the end effector's motion, and nothing was fused.
     reason : str
         Why the object is lost ("" while tracked).
+    refined : bool
+        The pose is the ICP refinement of the filter's (``TrackerConfig.refine``).
     """
 
     T_world_obj: np.ndarray
@@ -146,6 +167,7 @@ class TrackResult:
     support: float = 1.0
     lost: bool = False
     reason: str = ""
+    refined: bool = False
 
 
 class Tracker:
@@ -288,12 +310,14 @@ class Tracker:
         else:
             self.T_world_obj = particles[best].copy()
         self.particles = particles[systematic_resample(weights, n, self.rng)]
-        self.particles[0] = self.T_world_obj
-
         support = _support(
             self._model, T_cam_world @ self.T_world_obj, camera, roi, observed, cfg.inlier_threshold
         )
         good = support >= cfg.min_support
+        refined = False
+        if good and cfg.refine is not None:
+            refined = self._refine(frame, exclude)
+        self.particles[0] = self.T_world_obj
         self._bad = 0 if good else self._bad + 1
         if self._bad >= cfg.lost_after:
             self._lost = (
@@ -316,7 +340,35 @@ class Tracker:
             support,
             bool(self._lost),
             self._lost,
+            refined,
         )
+
+    def _refine(self, frame: RGBDFrame, exclude: np.ndarray | None) -> bool:
+        """Refine ``T_world_obj`` by ICP of the frame's object points; True if it did."""
+        camera = frame.camera
+        depth = np.ascontiguousarray(frame.depth, dtype=np.float32)
+        if exclude is not None:
+            depth = np.where(exclude, np.float32(0.0), depth)
+        mask = pixels_in_volume(depth, camera, camera.T_cam_world @ self.T_world_obj, self.volume)
+        if len(self._model.points) == 0 or not mask.any():
+            return False
+        points, normals = depth_points_and_normals(depth, camera, mask)
+        R, t = camera.T_world_cam[:3, :3], camera.T_world_cam[:3, 3]
+        result = icp_point_to_plane(
+            points @ R.T + t,
+            self._model.points,
+            self._model.normals,
+            self.T_world_obj,
+            camera_position=camera.position,
+            config=self.config.refine,
+            rng=self.rng,
+            source_normals=normals @ R.T,
+        )
+        if not result.ok:
+            logger.debug("tracking kept the filter's pose: %s", result.reason)
+            return False
+        self.T_world_obj = result.T_world_obj
+        return True
 
     def _integrate(self, frame: RGBDFrame, exclude: np.ndarray | None) -> None:
         """Fuse the frame at the tracked pose (object pixels: :func:`pixels_in_volume`)."""

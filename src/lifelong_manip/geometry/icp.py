@@ -1,8 +1,12 @@
-"""Point-to-plane ICP: the baseline's in-hand scan matching (numpy + scipy ``cKDTree``).
+"""Point-to-plane ICP of a depth frame's object points to a model's surface (numpy + scipy).
 
-The observed object points of a frame (the robot masked out) are registered to
-the occupied cells of the object's grid (points and normals in the object
-frame), starting from the pose the end effector's motion predicts. Each
+Three users: the baseline tracks its occupancy grid with it alone; the proposed
+system's tracker refines each frame's particle-filter pose with it before fusing
+the frame; and the pipeline refines an accepted registration with it. The
+observed object points of a frame (the robot masked out) are registered to
+a model's surface (points and normals in the object frame: the grid's occupied
+cells, or the TSDF model's surface), starting from a predicted pose (the end
+effector's motion, or the particle filter's estimate). Each
 iteration finds every source point's nearest target point (``cKDTree``), drops
 pairs farther apart than a correspondence distance that shrinks with the fit
 (from ``max_distance`` down to ``min_distance``, three times the last RMSE) and,
@@ -36,9 +40,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..geometry.se3 import invert_transform, make_transform, so3_exp, so3_log
+from .se3 import invert_transform, make_transform, so3_exp, so3_log
 
-__all__ = ["ICPConfig", "ICPResult", "icp_point_to_plane"]
+__all__ = ["ICPConfig", "ICPResult", "depth_points_and_normals", "icp_point_to_plane"]
 
 logger = logging.getLogger(__name__)
 
@@ -156,6 +160,74 @@ class ICPResult:
     n_inliers: int
     ok: bool
     reason: str = ""
+
+
+def depth_points_and_normals(
+    depth: np.ndarray,
+    camera,
+    mask: np.ndarray,
+    max_jump: float = 0.02,
+    step: int = 3,
+    drop_edges: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-frame points and unit normals of a depth image's masked pixels.
+
+    Normals come from central differences ``step`` pixels wide of the
+    back-projected depth image, turned towards the camera. A pixel whose four
+    neighbours are not all valid and within ``max_jump`` of its depth is an edge:
+    a depth camera blurs its edges (near a silhouette a pixel may carry its
+    neighbour's depth, and a face seen edge-on is all edge). Edges are left out
+    with ``drop_edges``, or get the viewing direction as their normal.
+
+    Parameters
+    ----------
+    depth : (H, W) float
+        Metres, 0 = invalid.
+    camera : CameraModel
+        Its pinhole intrinsics (``fx, fy, cx, cy``).
+    mask : (H, W) bool
+        The pixels wanted (valid depth).
+    max_jump : float
+        Largest depth step (m) to a neighbour for a pixel not to be an edge.
+    step : int
+        Half-width (pixels) of the central differences.
+    drop_edges : bool
+
+    Returns
+    -------
+    points, normals : (n, 3) float64
+        Camera frame; normals unit length, facing the camera. ``(0, 3)`` for an
+        empty mask.
+    """
+    v, u = np.nonzero(mask)
+    if len(v) == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    s = int(step)
+    # The mask's box grown by the differences' reach; zeros only beyond the image.
+    v0, v1 = max(v.min() - s, 0), min(v.max() + s + 1, depth.shape[0])
+    u0, u1 = max(u.min() - s, 0), min(u.max() + s + 1, depth.shape[1])
+    z = np.zeros((v1 - v0 + 2 * s, u1 - u0 + 2 * s))
+    z[s:-s, s:-s] = depth[v0:v1, u0:u1]
+    vv, uu = np.mgrid[v0 - s : v1 + s, u0 - s : u1 + s]
+    P = np.stack([(uu - camera.cx) / camera.fx * z, (vv - camera.cy) / camera.fy * z, z], -1)
+    a, b = v - v0 + s, u - u0 + s
+    pts = P[a, b]
+    dx = P[a, b + s] - P[a, b - s]
+    dy = P[a + s, b] - P[a - s, b]
+    n = np.cross(dx, dy)
+    zc = z[a, b]
+    good = np.ones(len(a), bool)
+    for da, db in ((0, s), (0, -s), (s, 0), (-s, 0)):
+        zn = z[a + da, b + db]
+        good &= (zn > 0) & (np.abs(zn - zc) < max_jump)
+    norm = np.linalg.norm(n, axis=1)
+    good &= norm > 0
+    view = -pts / np.linalg.norm(pts, axis=1, keepdims=True)
+    n = np.where(good[:, None], n / np.where(norm > 0, norm, 1.0)[:, None], view)
+    n[np.einsum("ij,ij->i", n, view) < 0] *= -1
+    if drop_edges:
+        return pts[good], n[good]
+    return pts, n
 
 
 def _check(a, name: str) -> np.ndarray:
