@@ -546,6 +546,31 @@ def tracking(fps: float, rng, refine: bool = True):
     )
 
 
+def tracking_pairs(fps: float, rng, n_runs: int, max_tries: int = 20):
+    """``n_runs`` :func:`tracking` runs with the ICP refinement and without, pose for pose.
+
+    Each pair shares a seed (the same pose of the box and the same noise until
+    the trackers differ); a seed whose pose has no suction pick with a turn in
+    front of the camera is skipped. Returns the two lists of results.
+    """
+    runs, plain = [], []
+    for _ in range(max_tries):
+        if len(runs) == n_runs:
+            break
+        seed = int(rng.integers(0, 2**31))
+        try:
+            refined = tracking(fps, np.random.default_rng(seed))
+        except RuntimeError as err:
+            if "no suction pick" not in str(err):
+                raise
+            continue
+        runs.append(refined)
+        plain.append(tracking(fps, np.random.default_rng(seed), False))
+    if len(runs) < n_runs:
+        raise RuntimeError(f"only {len(runs)} of {n_runs} poses allowed the benchmark's pick")
+    return runs, plain
+
+
 # ------------------------------------------------------------------------- main
 
 
@@ -603,9 +628,7 @@ def main() -> None:
 
     if not args.calibrate and not args.skip_track:
         # Each run with and without the ICP refinement, on the same pose of the box.
-        seeds = rng.integers(0, 2**31, args.track_runs)
-        runs = [tracking(args.track_fps, np.random.default_rng(s)) for s in seeds]
-        plain = [tracking(args.track_fps, np.random.default_rng(s), False) for s in seeds]
+        runs, plain = tracking_pairs(args.track_fps, rng, args.track_runs)
         frames_held = [r[2] for r in runs]
         plain_held = [r[2] for r in plain]
         out.update(
