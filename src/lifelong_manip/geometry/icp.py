@@ -344,16 +344,22 @@ def icp_point_to_plane(
         prior = np.array(
             [s2 / cfg.prior_sigma_rad**2] * 3 + [s2 / cfg.prior_sigma_m**2] * 3, dtype=np.float64
         )
-    threshold = cfg.max_distance
-    converged = False
-    rmse, n_in, it, n_prev = float("inf"), 0, 0, -1
-    for it in range(1, cfg.max_iterations + 1):  # noqa: B007
+
+    def pairs(T_obj_world, threshold):
+        """The source in the object frame, its nearest targets, and the pairs kept."""
         q = src @ T_obj_world[:3, :3].T + T_obj_world[:3, 3]
         dist, nn = tree.query(q, distance_upper_bound=threshold)
         keep = np.isfinite(dist)
         if src_n is not None:
             qn = src_n @ T_obj_world[:3, :3].T
             keep[keep] &= np.einsum("ij,ij->i", qn[keep], nrm[nn[keep]]) > cos_max
+        return q, nn, keep
+
+    threshold = cfg.max_distance
+    converged = False
+    rmse, n_in, it, n_prev = float("inf"), 0, 0, -1
+    for it in range(1, cfg.max_iterations + 1):  # noqa: B007
+        q, nn, keep = pairs(T_obj_world, threshold)
         n_in = int(keep.sum())
         if n_in < max(6, int(cfg.min_fitness * len(src))):
             return fail(
@@ -400,12 +406,7 @@ def icp_point_to_plane(
             break
     T = invert_transform(T_obj_world)
     # The final fit, at the final correspondence distance.
-    q = src @ T_obj_world[:3, :3].T + T_obj_world[:3, 3]
-    dist, nn = tree.query(q, distance_upper_bound=threshold)
-    keep = np.isfinite(dist)
-    if src_n is not None:
-        qn = src_n @ T_obj_world[:3, :3].T
-        keep[keep] &= np.einsum("ij,ij->i", qn[keep], nrm[nn[keep]]) > cos_max
+    q, nn, keep = pairs(T_obj_world, threshold)
     n_in = int(keep.sum())
     if n_in:
         r = np.einsum("ij,ij->i", nrm[nn[keep]], q[keep] - tgt[nn[keep]])
