@@ -708,6 +708,11 @@ class LifelongPipeline:
             t0 = time.perf_counter()
             tracking_before = record.times.get("tracking", 0.0)
             result = execute_plan(robot, TaskPlan(True, [action]), on_frame, cfg.fps, on_hold)
+            if holder[0] is not None:
+                # The hand went on moving after the last frame: the pose read to plan
+                # from the hand must be where the object is now, not at that frame.
+                arm = holder[0]
+                estimator.moved(model.tool_pose(arm, robot.joint_states().joints[arm]))
             spent = time.perf_counter() - t0 - (record.times.get("tracking", 0.0) - tracking_before)
             record.times["execution"] = record.times.get("execution", 0.0) + spent
             record.actions.extend(result.done)

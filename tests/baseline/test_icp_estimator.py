@@ -131,6 +131,31 @@ def test_the_tsdf_adapter_runs_the_same_interface(in_hand):
     assert isinstance(est.estimate(), ObjectEstimate)
 
 
+@pytest.mark.parametrize("kind", [OccupancyEstimator, TSDFEstimator])
+def test_the_pose_follows_the_hand_between_frames(in_hand, kind):
+    cam, poses, ee, frames, masks = in_hand
+    est = kind(np.random.default_rng(0))
+    est.initialize(frames[0], masks[0], TABLE)
+    T_box_obj = np.linalg.inv(poses[0]) @ est.T_world_obj
+    before = est.T_world_obj.copy()
+    est.moved(ee[3])  # not held yet: nothing moves
+    np.testing.assert_array_equal(est.T_world_obj, before)
+    est.grasped(ee[0])
+    assert est.update(frames[1], ee[1]).ok
+    tracked = est.T_world_obj.copy()
+    # The hand moves on by two frames' worth with no frame: the pose goes with it.
+    est.moved(ee[3])
+    np.testing.assert_allclose(est.T_world_obj, ee[3] @ np.linalg.inv(ee[1]) @ tracked, atol=1e-12)
+    np.testing.assert_allclose(est.estimate().T_world_obj, est.T_world_obj, atol=1e-12)
+    # The next frame's prediction starts from there: the motion is not counted twice.
+    r = est.update(frames[3], ee[3])
+    assert r.ok, r.reason
+    mm, deg = _errors(r.T_world_obj, poses[3] @ T_box_obj)
+    assert mm < 3e-3 and deg < 1.5, (mm, deg)
+    with pytest.raises(ValueError, match=r"T_world_ee must be a finite \(4, 4\) matrix"):
+        est.moved(np.eye(3))
+
+
 def test_both_systems_satisfy_the_protocol():
     rng = np.random.default_rng(0)
     assert isinstance(OccupancyEstimator(rng), ObjectEstimator)

@@ -151,6 +151,9 @@ class _HeldEstimator(_Estimator):
     def grasped(self, T_world_tool):
         pass
 
+    def moved(self, T_world_tool):
+        pass
+
     def exclude_space(self, boxes):
         pass
 

@@ -10,7 +10,7 @@ from lifelong_manip.geometry.chamfer import nearest_distances
 from lifelong_manip.geometry.se3 import rotation_angle
 from lifelong_manip.sim.objects import BUILTIN_OBJECTS, builtin_object, set_object_pose
 from lifelong_manip.sim.tasks import Task
-from lifelong_manip.sim.world import SimWorld
+from lifelong_manip.sim.world import VERDICT_MIN_STEPS, SimWorld
 
 
 @pytest.fixture(scope="module")
@@ -122,6 +122,30 @@ def test_judge_containment_and_the_bin_is_constrained(world):
     assert world.static_bodies["bin"] in world.judge.colliding_bodies(
         body, list(world.static_bodies.values())
     )
+
+
+def test_judge_rest_is_judged_from_the_pose_over_a_window(world):
+    body = world.setup_task(_task("mustard_bottle"))
+    world.judge.start_task(body)
+    world.step(VERDICT_MIN_STEPS // 2)
+    cid = world.client.id
+    # Too short a watch: the velocity decides, and a resting object has none.
+    assert world.judge.at_rest()
+    world.step(VERDICT_MIN_STEPS)
+    assert world.judge.at_rest()
+    # A velocity spike with no motion (as the contact solver gives) is still rest.
+    p.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 1.0], physicsClientId=cid)
+    assert world.judge.at_rest()
+    # Sliding over the window is not rest, even when it has stopped at the verdict.
+    T = world.judge.object_pose(body)
+    for k in range(VERDICT_MIN_STEPS):
+        T[0, 3] += 0.01 / VERDICT_MIN_STEPS
+        set_object_pose(body, T, cid)
+        world.judge.observe(world.time + (k + 1) / 240.0)
+    p.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=cid)
+    assert not world.judge.at_rest()
+    assert not world.judge.verdict().at_rest
+    world.judge.stop_task()
 
 
 def test_judge_rejects_unknown_bodies(world):

@@ -98,6 +98,13 @@ class ObjectEstimator(Protocol):
     def grasped(self, T_world_ee: np.ndarray) -> None:
         """The hand holds the object from this end-effector pose ``(4, 4)`` on."""
 
+    def moved(self, T_world_ee: np.ndarray) -> None:
+        """The holding hand is now at ``T_world_ee (4, 4)``, with no frame since the last.
+
+        The pose follows the hand rigidly, so that the estimate read before the
+        next frame (to plan from the hand) is where the object is now.
+        """
+
     def update(
         self, frame: RGBDFrame, T_world_ee: np.ndarray, robot_mask: np.ndarray | None = None
     ) -> UpdateResult:
@@ -191,6 +198,17 @@ class OccupancyEstimator:
     def grasped(self, T_world_ee: np.ndarray) -> None:
         """The hand holds the object from this end-effector pose ``(4, 4)`` (world) on."""
         self._ee = _check_pose(T_world_ee, "T_world_ee")
+
+    def moved(self, T_world_ee: np.ndarray) -> None:
+        """The holding hand moved to ``T_world_ee (4, 4)`` since the last frame: follow it.
+
+        Does nothing before :meth:`grasped`.
+        """
+        ee = _check_pose(T_world_ee, "T_world_ee")
+        if self._ee is None or self.T_world_obj is None:
+            return
+        self.T_world_obj = ee @ invert_transform(self._ee) @ self.T_world_obj
+        self._ee = ee
 
     def reset(self, T_world_obj: np.ndarray) -> None:
         """Put the object at a new pose ``(4, 4)`` and forget that it was lost."""
@@ -397,6 +415,22 @@ class TSDFEstimator:
     def grasped(self, T_world_ee: np.ndarray) -> None:
         """The hand holds the object from this end-effector pose ``(4, 4)`` on."""
         self._ee = _check_pose(T_world_ee, "T_world_ee")
+
+    def moved(self, T_world_ee: np.ndarray) -> None:
+        """The holding hand moved to ``T_world_ee (4, 4)`` since the last frame: follow it.
+
+        The tracker's pose and particles move with it (:meth:`Tracker.move`); does
+        nothing before :meth:`grasped`.
+        """
+        ee = _check_pose(T_world_ee, "T_world_ee")
+        if self._ee is None or self.T_world_obj is None:
+            return
+        u = ee @ invert_transform(self._ee)
+        self.T_world_obj = u @ self.T_world_obj
+        if self.tracker is not None:
+            self.tracker.move(u)
+        self._ee = ee
+        self._changed = True
 
     def update(
         self, frame: RGBDFrame, T_world_ee: np.ndarray, robot_mask: np.ndarray | None = None

@@ -208,6 +208,19 @@ class Tracker:
         """Whether the object has been lost (until :meth:`reset`)."""
         return bool(self._lost)
 
+    def move(self, u: np.ndarray) -> None:
+        """Move the pose and every particle by a known motion ``u (4, 4)`` (world frame).
+
+        For a hand that moved between frames: ``u = E_now E_last^-1`` applied now
+        keeps the pose current for whoever reads it before the next frame. The
+        next :meth:`step` must then be given ``E_now`` as its previous pose.
+        """
+        u = np.asarray(u, dtype=np.float64)
+        if u.shape != (4, 4) or not np.all(np.isfinite(u)):
+            raise ValueError(f"u must be a finite (4, 4) matrix, got shape {u.shape}")
+        self.T_world_obj = u @ self.T_world_obj
+        self.particles = u @ self.particles
+
     def reset(self, T_world_obj: np.ndarray) -> None:
         """Start again from a new pose ``(4, 4)`` (e.g. a new registration), not lost."""
         T = np.asarray(T_world_obj, dtype=np.float64)

@@ -17,10 +17,17 @@ every unexpected contact:
 :meth:`GroundTruthJudge.verdict` then checks that the object lies at rest
 entirely inside the target region and was not dropped. A task succeeds when
 there was no unexpected contact and the object is inside.
+
+At rest means that the object's pose stayed put over the last
+:data:`REST_WINDOW` seconds of simulated time (within :data:`REST_TRANSLATION`
+and :data:`REST_ROTATION`). The instantaneous velocity is not used: pybullet's
+contact solver gives an object lying on several convex pieces velocity spikes
+of up to 1 rad/s while its pose stays within a fraction of a millimetre.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -30,13 +37,28 @@ import trimesh
 from ..robot.region import TargetRegion
 from .objects import ObjectAsset, get_object_pose
 
-__all__ = ["Contact", "ContactEvent", "GroundTruthJudge", "TaskVerdict"]
+__all__ = [
+    "REST_ROTATION",
+    "REST_TRANSLATION",
+    "REST_WINDOW",
+    "Contact",
+    "ContactEvent",
+    "GroundTruthJudge",
+    "TaskVerdict",
+]
 
 #: A reported contact point counts as a contact when it penetrates (distance < 0)
 #: or pushes with more than this normal force (N).
 CONTACT_FORCE = 1e-3
 #: A release with the object's lowest point this far above any support is a drop (m).
 DROP_HEIGHT = 0.03
+#: Simulated time over which the object's pose must stay put to count as at rest (s).
+REST_WINDOW = 0.5
+#: Largest displacement of the object's origin within the window, at rest (m).
+REST_TRANSLATION = 0.002
+#: Largest rotation of the object within the window, at rest (rad).
+REST_ROTATION = float(np.deg2rad(2.0))
+_REST_STEPS = 120  # poses kept: REST_WINDOW at the world's 240 Hz
 
 
 @dataclass(frozen=True)
@@ -99,6 +121,7 @@ class TaskVerdict:
     inside : bool
         Every vertex of the true mesh inside the target region (1 mm tolerance).
     at_rest : bool
+        The object's pose stayed put over the last :data:`REST_WINDOW` seconds.
     dropped : bool
         The object left a tool during a motion, or was released from too high.
     held : bool
@@ -160,6 +183,7 @@ class GroundTruthJudge:
         self._holders: set[str] = set()
         self._lifted = False
         self._dropped: list[str] = []
+        self._track: deque[tuple[float, np.ndarray]] = deque(maxlen=_REST_STEPS + 1)
 
     # ------------------------------------------------------------- truth
     def _asset(self, body: int) -> ObjectAsset:
@@ -220,6 +244,7 @@ class GroundTruthJudge:
         self._holders = set()
         self._lifted = False
         self._dropped = []
+        self._track.clear()
 
     def stop_task(self) -> None:
         """Stop watching (the records stay readable through :meth:`verdict`)."""
@@ -286,9 +311,15 @@ class GroundTruthJudge:
         return False
 
     def observe(self, time: float) -> None:
-        """Record the unexpected contacts after a physics step (the world calls this)."""
+        """Record the object's pose and the unexpected contacts after a physics step.
+
+        The world calls this after every step.
+        """
         body = self._task
-        if body is None or self._robot is None:
+        if body is None:
+            return
+        self._track.append((float(time), get_object_pose(body, self.client)))
+        if self._robot is None:
             return
         seen = []
         for arm_body in self._arm_of:
@@ -323,14 +354,33 @@ class GroundTruthJudge:
         """The unexpected contacts recorded so far in this task, in time order."""
         return sorted(self._events.values(), key=lambda e: e.time)
 
+    def at_rest(self, body: int | None = None) -> bool:
+        """Whether the object's pose stayed put over the last :data:`REST_WINDOW` seconds.
+
+        Uses the poses recorded by :meth:`observe` while the object is watched; with
+        less than a window of them (another body, or too few steps since
+        :meth:`start_task`), falls back to the instantaneous velocity
+        (under 0.02 m/s and 0.2 rad/s).
+        """
+        body = self._task if body is None else body
+        track = [T for t, T in self._track] if body == self._task else []
+        span = self._track[-1][0] - self._track[0][0] if track else 0.0
+        if len(track) < 2 or span < REST_WINDOW - 1e-6:
+            lin, ang = p.getBaseVelocity(body, physicsClientId=self.client)
+            return bool(np.linalg.norm(lin) < 0.02 and np.linalg.norm(ang) < 0.2)
+        last = track[-1]
+        moves = np.array([np.linalg.norm(T[:3, 3] - last[:3, 3]) for T in track])
+        cosines = np.array([(np.trace(T[:3, :3].T @ last[:3, :3]) - 1.0) / 2.0 for T in track])
+        turns = np.arccos(np.clip(cosines, -1.0, 1.0))
+        return bool(moves.max() <= REST_TRANSLATION and turns.max() <= REST_ROTATION)
+
     def verdict(self, body: int | None = None) -> TaskVerdict:
         """Success or failure of the watched task, with the reason."""
         body = self._task if body is None else body
         if body is None:
             raise ValueError("no task is being watched: call start_task(body) first")
         inside = self.inside_region(body, tol=0.001)
-        lin, ang = p.getBaseVelocity(body, physicsClientId=self.client)
-        at_rest = bool(np.linalg.norm(lin) < 0.02 and np.linalg.norm(ang) < 0.2)
+        at_rest = self.at_rest(body)
         contacts = self.unexpected_contacts
         held = bool(self._holders)
         reasons = [e.describe() for e in contacts[:3]]

@@ -29,7 +29,7 @@ from ..robot.camera import default_camera
 from ..robot.cell import StaticCell
 from ..robot.layout import SceneLayout
 from .cell import build_cell
-from .judge import GroundTruthJudge
+from .judge import REST_WINDOW, GroundTruthJudge
 from .noise import DepthNoiseModel
 from .objects import ObjectAsset, builtin_object, create_object_body, set_object_pose
 from .rendering import BulletClient, connect, render
@@ -37,11 +37,13 @@ from .robot import DualArmRobot
 from .sensor import RGBDSensor
 from .tasks import Task
 
-__all__ = ["VERDICT_SETTLE_STEPS", "SimWorld"]
+__all__ = ["VERDICT_MIN_STEPS", "VERDICT_SETTLE_STEPS", "SimWorld"]
 
 #: Physics steps (at most; 10 s of simulated time) the evaluation lets a released
 #: object come to rest before the judge's verdict.
 VERDICT_SETTLE_STEPS = 2400
+#: Physics steps the evaluation always takes before the verdict: the judge's rest window.
+VERDICT_MIN_STEPS = int(round(REST_WINDOW / (1.0 / 240.0)))
 
 logger = logging.getLogger(__name__)
 
@@ -169,12 +171,21 @@ class SimWorld:
             self.time += _TIME_STEP
             self.judge.observe(self.time)
 
-    def settle(self, max_steps: int = 720, speed_tol: float = 1e-3) -> int:
-        """Step until every task object is at rest (or ``max_steps``); returns steps taken."""
+    def settle(
+        self, max_steps: int = 720, speed_tol: float = 1e-3, min_steps: int | None = None
+    ) -> int:
+        """Step until every task object is at rest (or ``max_steps``); returns steps taken.
+
+        At least ``min_steps`` are taken (default :data:`VERDICT_MIN_STEPS`), so that the
+        judge's rest test sees a whole window of poses after the last motion.
+        """
+        min_steps = VERDICT_MIN_STEPS if min_steps is None else int(min_steps)
         steps = 0
         while steps < max_steps:
             self.step(24)
             steps += 24
+            if steps < min_steps:
+                continue
             speeds = [
                 np.linalg.norm(np.concatenate(p.getBaseVelocity(b, physicsClientId=self.client.id)))
                 for b in self.objects
