@@ -9,7 +9,7 @@ import trimesh
 from lifelong_manip.geometry.se3 import rotation_about_axis
 from lifelong_manip.planning.estimate import ObjectEstimate, grid_subsample
 from lifelong_manip.planning.grasps import antipodal_grasps
-from lifelong_manip.planning.placement import axis_rotations, placements
+from lifelong_manip.planning.placement import axis_rotations, placements, tilted_placement
 from lifelong_manip.planning.suction import suction_points
 from lifelong_manip.robot import ParallelGripper, SceneLayout, TargetRegion
 
@@ -128,6 +128,34 @@ def test_the_margin_is_kept_from_the_walls_not_from_the_floor_or_open_top():
         world = corners @ p.T_world_obj[:3, :3].T + p.T_world_obj[:3, 3]
         world[:, 2] -= 0.006  # at rest, the release's drop below
         assert region.contains(world, tol=1e-9).all()
+
+
+def test_a_tilted_placement_keeps_the_object_in_the_region_at_the_release_height():
+    region = TargetRegion.from_layout(SceneLayout())
+    cylinder = trimesh.creation.cylinder(radius=0.03, height=0.19)  # a bottle, lying
+    est = ObjectEstimate.from_mesh(cylinder, np.eye(4))
+    pl = next(p for p in placements(est, region) if (np.abs(p.R_region_box) @ [0, 0, 1])[2] < 0.5)
+    shell_before = est.shell @ pl.T_world_obj[:3, :3].T + pl.T_world_obj[:3, 3]
+    R = rotation_about_axis(np.array([1.0, 1.0, 0.0]), np.deg2rad(13.0))
+    turned = tilted_placement(est, region, pl, R)
+    assert turned is not None and turned.index == pl.index
+    # Turned by R in the world frame ...
+    np.testing.assert_allclose(turned.T_world_obj[:3, :3], R @ pl.T_world_obj[:3, :3], atol=1e-12)
+    # ... inside the region with its margin, its lowest point where the box's was.
+    shell = est.shell @ turned.T_world_obj[:3, :3].T + turned.T_world_obj[:3, 3]
+    assert region.contains(shell).all()
+    assert np.isclose(shell[:, 2].min(), shell_before[:, 2].min(), atol=1e-9)
+    assert np.all(turned.clearance >= 0)
+    # A box that fits only axis-aligned does not fit turned.
+    snug = _box((0.258, 0.228, 0.05))
+    flat = next(
+        p
+        for p in placements(snug, region)
+        if np.isclose((np.abs(p.R_region_box) @ snug.box.extents)[2], 0.05)
+    )
+    assert tilted_placement(snug, region, flat, rotation_about_axis(np.eye(3)[2], 0.3)) is None
+    with pytest.raises(ValueError, match=r"R_world must have shape \(3, 3\)"):
+        tilted_placement(est, region, pl, np.eye(4))
 
 
 def _seen_cube(voxel_size, truncation_voxels, weight):

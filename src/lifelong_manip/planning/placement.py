@@ -24,7 +24,7 @@ from ..geometry.se3 import invert_transform
 from ..robot.region import TargetRegion
 from .estimate import ObjectEstimate
 
-__all__ = ["Placement", "axis_rotations", "placements"]
+__all__ = ["Placement", "axis_rotations", "placements", "tilted_placement"]
 
 
 def axis_rotations() -> np.ndarray:
@@ -106,3 +106,67 @@ def placements(
         out.append(Placement(k, R, T_world_obj, room))
     out.sort(key=lambda pl: -float(np.min(pl.clearance[:2])))
     return out
+
+
+def tilted_placement(
+    estimate: ObjectEstimate,
+    region: TargetRegion,
+    placement: Placement,
+    R_world: np.ndarray,  # noqa: N803 (robotics frame notation)
+    margin: float = 0.004,
+) -> Placement | None:
+    """``placement`` turned by ``R_world`` about its box's centre, if it still fits.
+
+    For a grasp whose tool would lean at an axis-aligned placement: turned so
+    that the tool points straight down, the hand keeps away from the walls on
+    the way in. A turned box's corners reach past the object, so fit and height
+    are those of Ô's shell (``estimate.shell``, which bounds the object): its
+    axis-aligned bounds in the region frame must fit ``B_place``, and its lowest
+    point stays at the height of the placement's box bottom (``drop`` above the
+    floor, or higher for a raised placement).
+
+    Parameters
+    ----------
+    estimate : ObjectEstimate
+    region : TargetRegion
+    placement : Placement
+        One of :func:`placements` for ``estimate``.
+    R_world : (3, 3) float
+        The turn, in the world frame.
+    margin : float
+        As in :func:`placements` (m).
+
+    Returns
+    -------
+    Placement or None
+        With the same ``index``; None when the turned shell does not fit.
+    """
+    R_world = np.asarray(R_world, dtype=np.float64)
+    if R_world.shape != (3, 3):
+        raise ValueError(f"R_world must have shape (3, 3), got {R_world.shape}")
+    if len(estimate.shell) == 0:
+        return None
+    inner = np.asarray(region.inner_size, dtype=np.float64) - np.array([2, 2, 0]) * margin
+    T_region_world = invert_transform(region.T_world_region)
+    T_region_box = T_region_world @ placement.T_world_obj @ estimate.box.T_world_box
+    bottom = T_region_box[2, 3] - (np.abs(placement.R_region_box) @ estimate.box.extents)[2] / 2
+    # The turn about the box's centre, in the region frame.
+    R = T_region_world[:3, :3] @ R_world @ region.T_world_region[:3, :3]
+    T_turn = np.eye(4)
+    T_turn[:3, :3] = R
+    T_turn[:3, 3] = T_region_box[:3, 3] - R @ T_region_box[:3, 3]
+    T_region_obj = T_turn @ T_region_world @ placement.T_world_obj
+    shell = estimate.shell @ T_region_obj[:3, :3].T + T_region_obj[:3, 3]
+    lo, hi = shell.min(axis=0), shell.max(axis=0)
+    room = inner - (hi - lo)
+    if np.any(room < 0):
+        return None
+    # Centred in x and y like the box, lowest point at the box's bottom.
+    centre = (lo + hi) / 2
+    T_region_obj[:3, 3] += np.array([-centre[0], -centre[1], bottom - lo[2]])
+    return Placement(
+        placement.index,
+        R @ placement.R_region_box,
+        region.T_world_region @ T_region_obj,
+        room,
+    )

@@ -50,7 +50,7 @@ from .collision import AttachedObject, CollisionModel
 from .estimate import ObjectEstimate, grid_subsample, placement_box
 from .grasps import GraspConfig, antipodal_grasps, gripper_boxes
 from .motion import MotionPlanner
-from .placement import Placement, placements
+from .placement import Placement, placements, tilted_placement
 from .suction import SuctionConfig, suction_points
 
 __all__ = ["ManipulationPlanner", "PlannerConfig"]
@@ -469,10 +469,18 @@ class ManipulationPlanner:
             q = q_next
         return q_above, np.array(descent)
 
-    def _targets(self, arm: str, T_obj_tool: np.ndarray, fits: list[Placement]) -> list[Placement]:
-        """The centred placements, then the shifted variants of those the tool can hold."""
+    def _targets(
+        self, arm: str, T_obj_tool: np.ndarray, fits: list[Placement], est: ObjectEstimate
+    ) -> list[Placement]:
+        """The centred placements, then the shifted variants of those the tool can hold.
+
+        Then, for a tool that would lean at a placement (a side grasp of an object
+        laid down), the placement turned so that the tool points straight down,
+        centred and shifted: a leaning hand deep in the bin meets its walls.
+        """
         tool = self.model.specs[arm].tool
         out = list(fits)
+        level = []
         for pl in fits:
             T = pl.T_world_obj @ T_obj_tool
             if -T[2, 2] < self.config.min_down:
@@ -480,7 +488,14 @@ class ManipulationPlanner:
             if isinstance(tool, SuctionTool) and not tool.orientation_feasible(T):
                 continue
             out.extend(self._variants(arm, T_obj_tool, pl)[1:])
-        return out
+            lean = float(np.arccos(np.clip(-T[2, 2], -1.0, 1.0)))
+            if isinstance(tool, SuctionTool) or lean < np.deg2rad(2.0):
+                continue
+            axis = np.cross(T[:3, 2], -_Z)
+            turned = tilted_placement(est, self.cell.region, pl, rotation_about_axis(axis, lean))
+            if turned is not None:
+                level.extend(self._variants(arm, T_obj_tool, turned))
+        return out + level
 
     def _variants(self, arm: str, T_obj_tool: np.ndarray, pl: Placement) -> list[Placement]:
         """The placement ``pl`` centred (the paper's), then shifted within its room.
@@ -645,7 +660,7 @@ class ManipulationPlanner:
         # 2. gripper pick + gripper place, then 3. suction pick + suction place
         for tool in ("gripper", "suction"):
             for p in pick_list(tool, 6, True):
-                for pl in self._targets(p.arm, p.T_obj_tool, fits):
+                for pl in self._targets(p.arm, p.T_obj_tool, fits, est):
                     place = self._place(est, p.arm, p.T_obj_tool, p.q_lift, pl)
                     if place is None:
                         continue
@@ -727,7 +742,7 @@ class ManipulationPlanner:
         lower, upper = self.model.joint_limits(arm)
         q_now = np.clip(np.asarray(state.joints[arm], dtype=np.float64), lower, upper)
         T_world_tool = est.T_world_obj @ T_obj_tool
-        for pl in self._targets(arm, T_obj_tool, fits):
+        for pl in self._targets(arm, T_obj_tool, fits, est):
             place = self._place(est, arm, T_obj_tool, q_now, pl)
             if place is None:
                 continue
@@ -860,7 +875,7 @@ class ManipulationPlanner:
                 ):
                     self._no("taker's approach in collision")
                     continue
-                for pl in self._targets(taker, T_obj_tool_r, fits):
+                for pl in self._targets(taker, T_obj_tool_r, fits, est):
                     place = self._place(est_h, taker, T_obj_tool_r, q_take, pl)
                     if place is None:
                         continue
