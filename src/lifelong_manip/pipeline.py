@@ -48,6 +48,7 @@ from .geometry.se3 import invert_transform
 from .memory import ObjectMemory
 from .perception import find_table, segment_object
 from .planning import (
+    ActivePerception,
     Handoff,
     ManipulationPlanner,
     ObjectEstimate,
@@ -148,6 +149,10 @@ class PipelineConfig:
         A handoff whose taker closes on nothing while the giver still holds the
         object: the taker backs off and the rest is planned again from the
         giver's hand, at most this many times per task.
+    put_down : bool
+        When nothing can be planned from the hand after active perception, put
+        the object back on the table and plan the task again (ours; the paper
+        then fails).
     seed : int
         Seed of the pipeline's random generator.
     """
@@ -175,6 +180,7 @@ class PipelineConfig:
     replan_turn_deg: float = 3.0
     grasp_retries: int = 1
     handoff_retries: int = 1
+    put_down: bool = True
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -484,6 +490,28 @@ class LifelongPipeline:
                 raise _Failure(f"perception: {err}") from None
         return frame, mask, table, robot_mask
 
+    def _relocate(self, est: ObjectEstimate, timer: _Timer) -> np.ndarray:
+        """The object's pose ``(4, 4)`` on the table from a new view, near ``est``'s.
+
+        Point-to-plane ICP of the view's object points to Ô's seen surface, from
+        ``est.T_world_obj``; that pose stands when the fit fails.
+        """
+        frame, mask, _, _ = self._perceive(timer)
+        with timer("perception"):
+            result = icp_point_to_plane(
+                frame.points(mask=mask & frame.valid, frame="world"),
+                est.surface,
+                est.normals,
+                est.T_world_obj,
+                camera_position=frame.camera.position,
+                config=self.config.refine,
+                rng=self.rng,
+            )
+        if not result.ok:
+            logger.info("after the put-down the pose is a guess: %s", result.reason)
+            return est.T_world_obj
+        return result.T_world_obj
+
     def _new_estimator(self) -> ObjectEstimator:
         cfg = self.config
         if cfg.system == "baseline":
@@ -676,6 +704,8 @@ class LifelongPipeline:
                 boxes = model.specs[arm].tool.solid_boxes()
                 estimator.exclude_space([(T_tool @ T, half) for T, half in boxes])
             elif holder[0] == arm:
+                # Let go here: the pose follows the hand up to this instant.
+                estimator.moved(model.tool_pose(arm, robot.joint_states().joints[arm]))
                 holder[0] = None
 
         def on_frame(frame: RGBDFrame, state) -> bool:
@@ -775,8 +805,11 @@ class LifelongPipeline:
         if not plan.success:
             record.planned.extend(plan.kinds)
             raise _Failure(f"planning: {plan.reason}")
-        run(plan)
-        if plan.replan_after:
+        put_downs = 0
+        while True:
+            run(plan)
+            if not plan.replan_after:
+                break
             arm = holder[0]
             if arm is None:
                 raise _Failure("after active perception no tool holds the object")
@@ -788,11 +821,47 @@ class LifelongPipeline:
                     arm, state.joints[arm]
                 )
                 rest = self.planner.plan_held(est, arm, T_obj_tool, state)
+            if not rest.success and cfg.put_down and put_downs == 0:
+                put_downs += 1
+                rest = self._put_down_and_plan(record, timer, estimator, plan, run, rest.reason)
             if not rest.success:
                 record.planned.extend(rest.kinds)
                 raise _Failure(f"planning after active perception: {rest.reason}")
-            run(rest)
+            plan = rest
         record.success = True
+
+    def _put_down_and_plan(self, record, timer, estimator, plan: TaskPlan, run, why: str):
+        """Put the object back on the table and plan the task again from there.
+
+        After active perception nothing could be planned from the hand (``why``):
+        the object goes back where it was picked (:meth:`ManipulationPlanner.plan_put_down`),
+        falls the release's ``rise`` onto the table, and the task is planned anew
+        with the estimate that active perception improved (it may look closer
+        once more; it is not put down twice). Returns the new plan (``success``
+        False with the reason when there is none); raises when the put-down fails.
+        """
+        pick, active = (plan.actions + [None, None])[:2]
+        if not (isinstance(pick, Pick) and isinstance(active, ActivePerception)):
+            return TaskPlan(False, reason=f"{why}; no pick and turn to put it down by")
+        robot = self.robot
+        with timer("planning"):
+            est, T_obj_tool = self._hold(estimator, pick.arm)
+            down = self.planner.plan_put_down(est, pick, active, T_obj_tool)
+        if not down.success:
+            return TaskPlan(False, reason=f"{why}; putting it down: {down.reason}")
+        logger.info("%s: %s", why, down)
+        run(down)
+        # It fell the release's height onto the table; where it came to rest is
+        # found by fitting the model's surface to a new view.
+        T = estimator.estimate().T_world_obj.copy()
+        T[2, 3] -= down.actions[0].rise
+        estimator.reset(self._relocate(estimator.estimate().moved(T), timer))
+        with timer("planning"):
+            again = self.planner.plan(estimator.estimate(), robot.joint_states())
+        record.replanned += 1
+        if not again.success:
+            again.reason = f"{why}; put down: {again.reason}"
+        return again
 
     def _back_off(
         self, arm: str, descend: np.ndarray, approach: np.ndarray, what: str

@@ -166,3 +166,15 @@ def test_active_perception_turns_the_object_half_round_on_one_ik_branch(world, p
     end = planner.model.tool_pose(ap.arm, path[-1])
     # A half turn about the world's vertical.
     np.testing.assert_allclose(end[:3, :3] @ start[:3, :3].T, np.diag([-1.0, -1.0, 1.0]), atol=0.03)
+    # Put back down: the way it came, to ``rise`` above where it rested, then home.
+    pick = plan.actions[0]
+    down = planner.plan_put_down(est.moved(est.T_world_obj), pick, ap, pick.T_obj_tool, rise=0.02)
+    assert down.success and down.kinds == ["put_down"], down.reason
+    put = down.actions[0]
+    np.testing.assert_allclose(put.path[0], ap.turn[-2])  # the turn undone first
+    T_release = planner.model.tool_pose(put.arm, put.path[-1])
+    np.testing.assert_allclose(T_release[:3, 3], pick.T_world_tool[:3, 3] + [0, 0, 0.02], atol=1e-3)
+    np.testing.assert_allclose(put.retreat[0], pick.descend[-1])
+    np.testing.assert_allclose(put.retreat[-1], planner.home[put.arm])
+    with pytest.raises(ValueError, match=r"T_obj_tool must have shape \(4, 4\)"):
+        planner.plan_put_down(est, pick, ap, np.eye(3))

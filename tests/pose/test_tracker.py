@@ -156,6 +156,22 @@ def test_tracker_bad_input():
         Tracker(vol, np.eye(3), np.random.default_rng(0))
 
 
+def test_a_known_motion_moves_the_pose_and_every_particle():
+    from lifelong_manip.geometry.se3 import se3_exp
+
+    vol = _box_model((0.05, 0.05, 0.05))
+    T0 = se3_exp(np.array([0.4, 0.0, 0.2, 0.0, 0.0, 0.3]))
+    tr = Tracker(vol, T0, np.random.default_rng(0), TrackerConfig(n_particles=20))
+    tr.particles = tr.particles @ se3_exp(np.random.default_rng(1).normal(0, 0.01, (20, 6)))
+    before = tr.particles.copy()
+    u = se3_exp(np.array([0.0, 0.1, 0.05, 0.2, 0.0, 0.0]))
+    tr.move(u)
+    np.testing.assert_allclose(tr.T_world_obj, u @ T0, atol=1e-12)
+    np.testing.assert_allclose(tr.particles, u @ before, atol=1e-12)
+    with pytest.raises(ValueError, match=r"u must be a finite \(4, 4\) matrix"):
+        tr.move(np.full((4, 4), np.nan))
+
+
 def test_mean_pose_of_the_best_particles():
     from lifelong_manip.geometry.se3 import se3_exp
     from lifelong_manip.pose.tracker import _mean_pose

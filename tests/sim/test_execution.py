@@ -187,3 +187,26 @@ def test_bad_paths_and_arms_are_refused(robot):
         robot.follow_path("middle", [home])
     with pytest.raises(ValueError, match="fps"):
         robot.follow_path("left", [home], fps=-1.0)
+
+
+def test_an_object_put_back_on_the_table_may_be_picked_again(world, robot):
+    body = _pick_flat_box(world, robot)
+    top = world.judge.object_mesh(body).bounds[1, 2]
+    rest = world.judge.object_mesh(body).bounds[0, 2]
+    # Down to 1 cm above the table, let go: it rests on the table again.
+    assert _go(robot, "left", [*PICK_XY, top - rest + 0.01]).success
+    robot.suction_off()
+    world.settle()
+    assert _go(robot, "left", [*PICK_XY, 0.3]).success
+    top = world.judge.object_mesh(body).bounds[1, 2]
+    assert _go(robot, "left", [*PICK_XY, top + 0.002]).success
+    assert robot.suction_on().success
+    assert _go(robot, "left", [*PICK_XY, top + 0.20]).success
+    verdict = world.judge.verdict()
+    assert not verdict.contacts and not verdict.dropped, verdict.reason
+    # Held against the table after the lift is a collision.
+    _go(robot, "left", [*PICK_XY, top - 0.005])
+    assert any({e.a, e.b} == {"object", "table"} for e in world.judge.verdict().contacts)
+    robot.suction_off()
+    assert _go(robot, "left", [*PICK_XY, 0.3]).success
+    world.settle()

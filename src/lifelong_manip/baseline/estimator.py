@@ -110,6 +110,9 @@ class ObjectEstimator(Protocol):
     ) -> UpdateResult:
         """Track and fuse one in-hand frame; ``robot_mask (H, W) bool`` the robot's pixels."""
 
+    def reset(self, T_world_obj: np.ndarray) -> None:
+        """Put the object at a new pose ``(4, 4)`` (it was let go), not held, not lost."""
+
     def exclude_space(self, boxes) -> int:
         """Mark unseen space in ``boxes`` (``(T_world_box (4, 4), half_extents (3,))``) free."""
 
@@ -211,8 +214,9 @@ class OccupancyEstimator:
         self._ee = ee
 
     def reset(self, T_world_obj: np.ndarray) -> None:
-        """Put the object at a new pose ``(4, 4)`` and forget that it was lost."""
+        """Put the object at a new pose ``(4, 4)`` (it was let go): not held, not lost."""
         self.T_world_obj = _check_pose(T_world_obj, "T_world_obj")
+        self._ee = None
         self._failed = 0
         self._lost = ""
 
@@ -430,6 +434,17 @@ class TSDFEstimator:
         if self.tracker is not None:
             self.tracker.move(u)
         self._ee = ee
+        self._changed = True
+
+    def reset(self, T_world_obj: np.ndarray) -> None:
+        """Put the object at a new pose ``(4, 4)`` (it was let go): not held, not lost.
+
+        The tracker starts again from there at the next grasp.
+        """
+        self.T_world_obj = _check_pose(T_world_obj, "T_world_obj")
+        if self.tracker is not None:
+            self.tracker.reset(self.T_world_obj)
+        self._ee = None
         self._changed = True
 
     def update(

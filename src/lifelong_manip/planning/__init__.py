@@ -8,7 +8,7 @@ the target region, and how each arm moves there without collision
 through :mod:`lifelong_manip.robot`.
 """
 
-from .actions import ActivePerception, Handoff, Pick, Place, TaskPlan
+from .actions import ActivePerception, Handoff, Pick, Place, PutDown, TaskPlan
 from .collision import AttachedObject, CollisionModel
 from .estimate import ObjectEstimate, grid_subsample
 from .exact import ExactCollisionPeer
@@ -16,7 +16,7 @@ from .execute import ExecutionResult, HoldCallback, execute_plan, let_go
 from .grasps import GraspConfig, ParallelGrasp, antipodal_grasps, gripper_boxes
 from .lazy_astar import lazy_astar
 from .motion import MotionPlan, MotionPlanner
-from .placement import Placement, axis_rotations, placements
+from .placement import Placement, axis_rotations, placements, tilted_placement
 from .planner import ManipulationPlanner, PlannerConfig
 from .roadmap import Roadmap, RoadmapConfig, load_or_build
 from .suction import SuctionConfig, SuctionPoint, suction_points
@@ -38,6 +38,7 @@ __all__ = [
     "Pick",
     "Place",
     "Placement",
+    "PutDown",
     "PlannerConfig",
     "Roadmap",
     "RoadmapConfig",
@@ -54,4 +55,5 @@ __all__ = [
     "load_or_build",
     "placements",
     "suction_points",
+    "tilted_placement",
 ]

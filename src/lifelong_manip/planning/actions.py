@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["ActivePerception", "Handoff", "Pick", "Place", "TaskPlan"]
+__all__ = ["ActivePerception", "Handoff", "Pick", "Place", "PutDown", "TaskPlan"]
 
 
 def _arr(a) -> list | None:
@@ -183,7 +183,50 @@ class Place:
         }
 
 
-Action = Pick | ActivePerception | Handoff | Place
+@dataclass
+class PutDown:
+    """Put the held object back where it was picked, let go, and back off.
+
+    When nothing can be planned from the hand after active perception, the
+    object goes back onto the table to be picked again with what was learnt.
+
+    Attributes
+    ----------
+    arm : str
+    tool : {"suction", "gripper"}
+    path : (n, 7) float64
+        Back the way it came (the turn, the way to the camera, the lift) to
+        ``rise`` above where the object rested.
+    retreat : (n, 7) float64
+        From the grasp back along its approach, and home.
+    rise : float
+        Height above its resting pose at which the object is let go (m).
+    """
+
+    arm: str
+    tool: str
+    path: np.ndarray
+    retreat: np.ndarray
+    rise: float
+    kind: str = "put_down"
+
+    def __str__(self) -> str:
+        lift = 1000 * self.rise
+        return f"put down with the {self.arm} arm's {self.tool} {lift:.0f} mm above the table"
+
+    def to_dict(self) -> dict:
+        """JSON-friendly form."""
+        return {
+            "kind": self.kind,
+            "arm": self.arm,
+            "tool": self.tool,
+            "path": _arr(self.path),
+            "retreat": _arr(self.retreat),
+            "rise": self.rise,
+        }
+
+
+Action = Pick | ActivePerception | Handoff | Place | PutDown
 
 
 @dataclass
@@ -196,7 +239,7 @@ class TaskPlan:
         A complete sequence was found (or, with ``replan_after``, a sequence up
         to an active perception after which planning resumes).
     actions : list
-        ``Pick``, ``ActivePerception``, ``Handoff``, ``Place`` in order.
+        ``Pick``, ``ActivePerception``, ``Handoff``, ``Place`` (or ``PutDown``) in order.
     reason : str
         Why planning failed, or notes.
     replan_after : bool

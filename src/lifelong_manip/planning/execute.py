@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..robot.interface import DEFAULT_FPS, ActionResult, FrameCallback, MotionResult, Robot
-from .actions import ActivePerception, Handoff, Pick, Place, TaskPlan
+from .actions import ActivePerception, Handoff, Pick, Place, PutDown, TaskPlan
 
 __all__ = ["ExecutionResult", "HoldCallback", "execute_plan", "let_go"]
 
@@ -185,6 +185,10 @@ def execute_plan(
                 run.release(action.giver, _tool_of(robot, action.giver))
                 run.move(action.giver, action.giver_retreat, "giver's retreat")
                 run.move(action.taker, action.taker_retreat, "taker's retreat")
+            elif isinstance(action, PutDown):
+                run.move(action.arm, action.path, "putting it down")
+                run.release(action.arm, action.tool)
+                run.move(action.arm, action.retreat, "retreat from the put-down")
             elif isinstance(action, Place):
                 run.move(action.arm, action.to_above, "over the region")
                 run.move(action.arm, action.descend, "descent into the region")

@@ -45,7 +45,7 @@ from ..geometry.se3 import invert_transform, rotation_about_axis
 from ..robot.arms import ParallelGripper, RobotState, SuctionTool
 from ..robot.cell import StaticCell
 from ..robot.model import RobotModel
-from .actions import ActivePerception, Handoff, Pick, Place, TaskPlan
+from .actions import ActivePerception, Handoff, Pick, Place, PutDown, TaskPlan
 from .collision import AttachedObject, CollisionModel
 from .estimate import ObjectEstimate, grid_subsample, placement_box
 from .grasps import GraspConfig, antipodal_grasps, gripper_boxes
@@ -756,6 +756,63 @@ class ManipulationPlanner:
             if steps is not None:
                 return TaskPlan(True, steps)
         return TaskPlan(False, reason="no placement can be reached from the hand, nor by a handoff")
+
+    def plan_put_down(
+        self,
+        estimate: ObjectEstimate,
+        pick: Pick,
+        active: ActivePerception,
+        T_obj_tool: np.ndarray,
+        rise: float = 0.02,
+    ) -> TaskPlan:
+        """Put the held object back onto the table where it was picked.
+
+        For when nothing can be planned from the hand after active perception:
+        back along the turn, the way to the camera and the lift (all free with
+        the object held), to where the tool puts the object's lowest point
+        ``rise`` above where it rested at the pick, then let go and back off
+        along the pick's approach and home.
+
+        Parameters
+        ----------
+        estimate : ObjectEstimate
+            Ô at its tracked pose in the hand.
+        pick, active : Pick, ActivePerception
+            The actions that brought the object here.
+        T_obj_tool : (4, 4) float
+            The tool's pose in the object frame now (the tracked hold).
+        rise : float
+            Release height above the resting pose (m).
+
+        Returns
+        -------
+        TaskPlan
+            One ``PutDown``, or ``success`` False when the release pose has no IK.
+        """
+        T_obj_tool = np.asarray(T_obj_tool, dtype=np.float64)
+        if T_obj_tool.shape != (4, 4):
+            raise ValueError(f"T_obj_tool must have shape (4, 4), got {T_obj_tool.shape}")
+        if pick.arm != active.arm:
+            raise ValueError(
+                f"the pick's arm {pick.arm!r} is not the one that turned the object "
+                f"({active.arm!r})"
+            )
+        arm = pick.arm
+        # Where the object rested, and its lowest point there with the hold as it is now.
+        T_rest = pick.T_world_tool @ invert_transform(pick.T_obj_tool)
+        T_now = pick.T_world_tool @ invert_transform(T_obj_tool)
+        low_rest = estimate.moved(T_rest).world_shell()[:, 2].min()
+        low_now = estimate.moved(T_now).world_shell()[:, 2].min()
+        lift = rise + max(0.0, float(low_rest - low_now))
+        T_release = _translate(pick.T_world_tool, lift * _Z)
+        seed = pick.lift[0] if len(pick.lift) else pick.descend[-1]
+        q_release = self._ik(arm, T_release, seed, free=False)
+        if q_release is None:
+            return TaskPlan(False, reason="the put-down pose is out of reach")
+        back = [active.turn[::-1][1:], active.to_view[::-1], pick.lift[::-1], q_release[None]]
+        path = np.vstack([b for b in back if len(b)])
+        retreat = np.vstack([pick.descend[::-1], pick.approach[::-1], self.home[arm][None]])
+        return TaskPlan(True, [PutDown(arm, pick.tool, path, retreat, lift)])
 
     # -------------------------------------------------- active perception
     def _active_perception(self, est: ObjectEstimate, p: _Pick) -> ActivePerception | None:

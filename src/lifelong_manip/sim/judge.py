@@ -11,8 +11,9 @@ every unexpected contact:
 - a robot link with the table, the bin, the torso, the camera mast or the floor;
 - a robot link with the other arm;
 - a robot link other than its tool's with the task object;
-- the task object with anything but a tool, except its resting contact with
-  the table before it is lifted and with the bin's floor.
+- the task object with anything but a tool, except the bin's floor and its
+  resting contact with the table before it is lifted (again, after it was
+  let go: put back down to be picked again).
 
 :meth:`GroundTruthJudge.verdict` then checks that the object lies at rest
 entirely inside the target region and was not dropped. A task succeeds when
@@ -268,6 +269,7 @@ class GroundTruthJudge:
         body = self._task
         if body is None or self._holders:
             return
+        self._lifted = False  # free now: the next tool lifts it again
         supports = [b for b, n in self._static.items() if n in ("table", "bin")]
         gap = min(
             (
@@ -303,6 +305,7 @@ class GroundTruthJudge:
             if other == "bin floor":
                 return True
             if other == "table":
+                # Resting there: before the lift (again, once put back down).
                 return not self._lifted
             if " arm " in other:
                 arm, link = other.split(" arm ")
