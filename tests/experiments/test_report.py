@@ -186,6 +186,17 @@ def test_summary_sections(run):
     assert "## Failure reasons per system" in summary
 
 
+def test_put_downs_are_counted_per_system(run, tmp_path):
+    paths, results, records, _ = run
+    assert "put back on the table" not in paths["summary"].read_text()
+    records = copy.deepcopy(records)
+    downs = [r for r in records if r["system"] == "proposed"][:2]
+    for r in downs:
+        r["actions"] = ["pick", "active_perception", "put_down", *r["actions"][1:]]
+    summary = write_report(tmp_path, results, records, {})["summary"].read_text()
+    assert "proposed 2, no_reuse 0, baseline 0." in summary
+
+
 def test_html_is_self_contained(run):
     paths, _, _, counts = run
     page = paths["report"].read_text()

@@ -670,6 +670,20 @@ def _table_one(results, by_system, systems) -> tuple[list[_Block], list[str]]:
         _Block("h2", "Table I: task outcomes"),
         _Block("table", table=_Table(header, tuple(rows + paper_rows))),
     ]
+    downs = {
+        s: sum("put_down" in (r.get("actions") or []) for r in by_system.get(s, []))
+        for s in systems
+    }
+    if any(downs.values()):
+        blocks.append(
+            _Block(
+                "p",
+                "Tasks in which the object was put back on the table after active "
+                "perception, to be picked again (ours; not in the paper): "
+                + ", ".join(f"{s} {n}" for s, n in downs.items())
+                + ".",
+            )
+        )
     if notes:
         blocks.append(_Block("p", "Records and results disagree: " + "; ".join(notes) + "."))
         for n in notes:
