@@ -6,7 +6,15 @@ import numpy as np
 import trimesh
 
 from lifelong_manip.pipeline import LifelongPipeline, PipelineConfig, TaskRecord, _Timer
-from lifelong_manip.planning import Handoff, ObjectEstimate, Pick, Place, TaskPlan
+from lifelong_manip.planning import (
+    ActivePerception,
+    Handoff,
+    ObjectEstimate,
+    Pick,
+    Place,
+    PutDown,
+    TaskPlan,
+)
 from lifelong_manip.robot import ActionResult, MotionResult, RobotState
 from lifelong_manip.robot.arms import ParallelGripper, SuctionTool
 
@@ -229,3 +237,76 @@ def test_a_handoff_that_knocks_the_object_off_the_giver_is_not_tried_again():
     else:
         raise AssertionError("an object off the giver's tool cannot be handed off again")
     assert planner.held == [] and robot.calls.count("close") == 1
+
+
+class _PutDownPlanner:
+    """Pick and look closer; nothing from the hand; put down; then pick and place."""
+
+    home = {"right": np.full(7, 9.0), "left": np.full(7, 8.0)}
+
+    def __init__(self, second_needs_look=False):
+        self.calls, self.second_needs_look = [], second_needs_look
+
+    def plan(self, est, state):
+        self.calls.append("plan")
+        pick = Pick("left", "suction", np.eye(4), np.eye(4), _path(0), _path(1), _path(2))
+        if len(self.calls) == 1 or self.second_needs_look:
+            ap = ActivePerception("left", _path(3), _path(4), np.pi)
+            return TaskPlan(True, [pick, ap], replan_after=True)
+        return TaskPlan(True, [pick, Place("left", 0, np.eye(4), _path(6), _path(7), _path(8))])
+
+    def plan_held(self, est, arm, T_obj_tool, state):
+        self.calls.append("held")
+        return TaskPlan(False, reason="nothing from the hand")
+
+    def plan_put_down(self, est, pick, active, T_obj_tool, rise=0.02):
+        self.calls.append("put down")
+        return TaskPlan(True, [PutDown(pick.arm, pick.tool, _path(5), _path(5.5), rise)])
+
+
+class _ResetEstimator(_HeldEstimator):
+    def __init__(self, T_world_obj):
+        super().__init__(T_world_obj)
+        self.resets = []
+
+    def reset(self, T_world_obj):
+        self.resets.append(np.array(T_world_obj))
+        self.est = self.est.moved(T_world_obj)
+
+
+def _put_down_pipeline(second_needs_look=False, put_down=True):
+    robot, planner = _Arm(0), _PutDownPlanner(second_needs_look)
+    cfg = PipelineConfig(system="no_reuse", replan_shift=1.0, put_down=put_down)
+    pipe = LifelongPipeline(robot, cfg, planner=planner)
+    pipe._relocate = lambda est, timer: est.T_world_obj  # no camera in this test
+    record = TaskRecord(task=0, system="no_reuse")
+    T = np.eye(4)
+    T[2, 3] = 0.3
+    return pipe, robot, planner, record, _ResetEstimator(T)
+
+
+def test_an_object_that_cannot_be_placed_after_looking_is_put_down_and_picked_again():
+    pipe, robot, planner, record, est = _put_down_pipeline()
+    pipe._plan_and_execute(record, _Timer(record.times), est, [])
+    assert record.success
+    assert record.actions == ["pick", "active_perception", "put_down", "pick", "place"]
+    assert planner.calls == ["plan", "held", "put down", "plan"]
+    # Let go at the end of the put-down path, then back along the approach.
+    i = robot.calls.index("suction off")
+    assert robot.calls[i - 1][1][0, 0] == 5.0 and robot.calls[i + 1][1][0, 0] == 5.5
+    # The pose fell the release's height onto the table.
+    assert len(est.resets) == 1 and np.isclose(est.resets[0][2, 3], 0.3 - 0.02)
+
+
+def test_an_object_is_put_down_once_at_most():
+    from lifelong_manip.pipeline import _Failure
+
+    for second_needs_look, put_down in ((True, True), (False, False)):
+        pipe, robot, planner, record, est = _put_down_pipeline(second_needs_look, put_down)
+        try:
+            pipe._plan_and_execute(record, _Timer(record.times), est, [])
+        except _Failure as failure:
+            assert "planning after active perception: nothing from the hand" in str(failure)
+        else:
+            raise AssertionError("no plan from the hand a second time must fail the task")
+        assert planner.calls.count("put down") == int(put_down)
