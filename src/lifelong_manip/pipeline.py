@@ -853,9 +853,10 @@ class LifelongPipeline:
         run(down)
         # It fell the release's height onto the table; where it came to rest is
         # found by fitting the model's surface to a new view.
-        T = estimator.estimate().T_world_obj.copy()
+        est = estimator.estimate()
+        T = est.T_world_obj.copy()
         T[2, 3] -= down.actions[0].rise
-        estimator.reset(self._relocate(estimator.estimate().moved(T), timer))
+        estimator.reset(self._relocate(est.moved(T), timer))
         with timer("planning"):
             again = self.planner.plan(estimator.estimate(), robot.joint_states())
         record.replanned += 1
