@@ -53,7 +53,9 @@ a calibration does not render them again; the simulator's truth only scores.
   points from the true surface (layers fused at wrong poses lie off it).
   ``*_filter_only``: the same runs (same poses of the box) with the tracker
   fusing at the particle filter's pose, without the ICP refinement
-  (``TrackerConfig.refine=None``, the paper's tracker).
+  (``TrackerConfig.refine=None``, the paper's tracker). ``*_always_correct``:
+  the same runs with every frame's fit taken over the hand's prediction
+  (``TrackerConfig.correction_margin=None``).
   ``track_false_lost``: frames wrongly reported lost while held.
   ``track_lost_frame``: the cup then lets go while the arm turns back; the most
   frames the tracker took to report the box lost over the runs (-1: one never did).
@@ -447,11 +449,13 @@ def _suction_look(planner, est, q_home):
     raise RuntimeError("no suction pick with a turn in front of the camera for the benchmark")
 
 
-def tracking(fps: float, rng, refine: bool = True):
+def tracking(fps: float, rng, variant: str = "ours"):
     """In-hand tracking as the pipeline sees it, on the cracker box.
 
-    With ``refine`` False the tracker fuses at the particle filter's pose alone
-    (``TrackerConfig.refine=None``, the paper's tracker), not at its ICP refinement.
+    ``variant`` "filter_only": the tracker fuses at the particle filter's pose
+    alone (``TrackerConfig.refine=None``, the paper's tracker), not at its ICP
+    refinement; "always_correct": refined, but every frame's fit replaces the
+    hand's prediction (``TrackerConfig.correction_margin=None``).
 
     The suction arm picks the box (physics), lifts it and turns it 180 degrees in
     front of the camera; every frame from the grasp on, the robot is masked out by
@@ -466,8 +470,12 @@ def tracking(fps: float, rng, refine: bool = True):
     (layers fused at wrong poses lie off it, in the box's frame).
     """
     pipe = PipelineConfig()
-    if not refine:
+    if variant == "filter_only":
         pipe = replace(pipe, tracker=replace(pipe.tracker, refine=None))
+    elif variant == "always_correct":
+        pipe = replace(pipe, tracker=replace(pipe.tracker, correction_margin=None))
+    elif variant != "ours":
+        raise ValueError(f"unknown tracking variant {variant!r}")
     with SimWorld() as world:
         robot = SimRobot(world, rng)
         robot.reset()
@@ -547,13 +555,14 @@ def tracking(fps: float, rng, refine: bool = True):
 
 
 def tracking_pairs(fps: float, rng, n_runs: int, max_tries: int = 20):
-    """``n_runs`` :func:`tracking` runs with the ICP refinement and without, pose for pose.
+    """``n_runs`` :func:`tracking` runs of each variant, pose for pose.
 
-    Each pair shares a seed (the same pose of the box and the same noise until
+    Each run shares a seed (the same pose of the box and the same noise until
     the trackers differ); a seed whose pose has no suction pick with a turn in
-    front of the camera is skipped. Returns the two lists of results.
+    front of the camera is skipped. Returns the lists of results of ours, of the
+    filter only and of the tracker that always takes the fit.
     """
-    runs, plain = [], []
+    runs, plain, always = [], [], []
     for _ in range(max_tries):
         if len(runs) == n_runs:
             break
@@ -565,10 +574,11 @@ def tracking_pairs(fps: float, rng, n_runs: int, max_tries: int = 20):
                 raise
             continue
         runs.append(refined)
-        plain.append(tracking(fps, np.random.default_rng(seed), False))
+        plain.append(tracking(fps, np.random.default_rng(seed), "filter_only"))
+        always.append(tracking(fps, np.random.default_rng(seed), "always_correct"))
     if len(runs) < n_runs:
         raise RuntimeError(f"only {len(runs)} of {n_runs} poses allowed the benchmark's pick")
-    return runs, plain
+    return runs, plain, always
 
 
 # ------------------------------------------------------------------------- main
@@ -628,9 +638,19 @@ def main() -> None:
 
     if not args.calibrate and not args.skip_track:
         # Each run with and without the ICP refinement, on the same pose of the box.
-        runs, plain = tracking_pairs(args.track_fps, rng, args.track_runs)
+        runs, plain, always = tracking_pairs(args.track_fps, rng, args.track_runs)
         frames_held = [r[2] for r in runs]
         plain_held = [r[2] for r in plain]
+        always_held = [r[2] for r in always]
+        out.update(
+            track_err_mm_always_correct=float(
+                np.average([r[0] for r in always], weights=always_held)
+            ),
+            track_err_deg_always_correct=float(
+                np.average([r[1] for r in always], weights=always_held)
+            ),
+            track_model_mm_always_correct=float(np.mean([r[7] for r in always])),
+        )
         out.update(
             track_model_mm=float(np.mean([r[7] for r in runs])),
             track_err_mm_filter_only=float(np.average([r[0] for r in plain], weights=plain_held)),
@@ -704,12 +724,16 @@ def main() -> None:
             f"hand: reported lost after {out['track_lost_frame']} frames "
             f"({out['track_false_lost']} false alarms before)"
         )
-        print(f"  {'':34s} {'refined by ICP':>16s} {'filter only':>12s}")
+        print(f"  {'':34s} {'refined by ICP':>16s} {'filter only':>12s} {'always fit':>12s}")
         for key in ("track_err_mm", "track_err_deg"):
-            print(f"  {key:34s} {out[key]:16.2f} {out[key + '_filter_only']:12.2f}")
+            print(
+                f"  {key:34s} {out[key]:16.2f} {out[key + '_filter_only']:12.2f} "
+                f"{out[key + '_always_correct']:12.2f}"
+            )
         print(
             f"  {'track_model_mm (model off surface, q90)':34s} {out['track_model_mm']:16.2f} "
-            f"{out['track_model_mm_filter_only']:12.2f}"
+            f"{out['track_model_mm_filter_only']:12.2f} "
+            f"{out['track_model_mm_always_correct']:12.2f}"
         )
         print(f"  {'track_fps':34s} {out['track_fps']:16.1f} {out['track_fps_filter_only']:12.1f}")
     out.pop("roi")

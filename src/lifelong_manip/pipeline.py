@@ -102,6 +102,11 @@ class PipelineConfig:
     refine : ICPConfig
         The point-to-plane ICP that refines an accepted registration on the
         object's observed points (a weak prior toward the particle filter's pose).
+        The refined pose must pass the registration's rejection tests too, or the
+        particle filter's is kept: it is fused into the stored model.
+    refine_rejected : int
+        When every hypothesis fails the rejection tests, this many of the best
+        are refined and tested again (0: none); the first that passes is accepted.
     tracker : TrackerConfig
         In-hand tracking of a TSDF model.
     planner : PlannerConfig
@@ -162,6 +167,7 @@ class PipelineConfig:
     tsdf: TSDFConfig = TSDFConfig()
     registration: ParticleFilterConfig = ParticleFilterConfig()
     refine: ICPConfig = ICPConfig(prior_sigma_m=0.01, prior_sigma_rad=float(np.deg2rad(5.0)))
+    refine_rejected: int = 3
     tracker: TrackerConfig = TrackerConfig()
     planner: PlannerConfig = PlannerConfig(
         suction_press=0.003,
@@ -192,6 +198,8 @@ class PipelineConfig:
             raise ValueError(
                 f"need k >= 1 and feature_views >= 0, got {self.k}, {self.feature_views}"
             )
+        if self.refine_rejected < 0:
+            raise ValueError(f"need refine_rejected >= 0, got {self.refine_rejected}")
         if self.verify_delta < 0 or self.max_candidates < 1:
             raise ValueError(
                 "need verify_delta >= 0 and max_candidates >= 1, got "
@@ -648,11 +656,32 @@ class LifelongPipeline:
             volume = self.memory.load_model(object_id)
         except (KeyError, ValueError, OSError) as err:
             return None, f"stored model unreadable: {err}"
-        result = ParticleFilter(cfg.registration).estimate(volume, frame, mask, table, self.rng)
-        if not result.accepted:
-            logger.info("registration of %s rejected: %s", object_id, result.reason)
-            return None, result.reason
-        T_world_obj = self._refine(volume, frame, mask, result.T_world_obj)
+        pf = ParticleFilter(cfg.registration)
+        result = pf.estimate(volume, frame, mask, table, self.rng)
+        if result.accepted:
+            T_world_obj = self._refine(volume, frame, mask, result.T_world_obj)
+            if T_world_obj is not result.T_world_obj and not self._passes(
+                pf, volume, frame, mask, table, T_world_obj[None]
+            ):
+                # The refined pose would be fused into the model: never a worse one.
+                logger.info("refined pose of %s fails the rejection tests; kept", object_id)
+                T_world_obj = result.T_world_obj
+        else:
+            # The particles land within a centimetre; a thin side seen through at
+            # that offset can fail a right model. The best hypotheses, refined,
+            # face the same tests.
+            refined = np.array(
+                [
+                    self._refine(volume, frame, mask, frame.camera.T_world_cam @ c.T_cam_obj)
+                    for c in result.checks[: cfg.refine_rejected]
+                ]
+            ).reshape(-1, 4, 4)
+            passed = self._passes(pf, volume, frame, mask, table, refined)
+            if passed is None:
+                logger.info("registration of %s rejected: %s", object_id, result.reason)
+                return None, result.reason
+            T_world_obj = refined[passed]
+            logger.info("registration of %s accepted once refined", object_id)
         T_cam_obj = frame.camera.T_cam_world @ T_world_obj
         depth = np.ascontiguousarray(frame.depth, dtype=np.float32)
         lo, hi = volume.bounds
@@ -663,6 +692,14 @@ class LifelongPipeline:
         # the cell's boxes or outside the objects' area (only unseen voxels change).
         estimator.exclude_space(self._excluded_boxes())
         return estimator, ""
+
+    @staticmethod
+    def _passes(pf, volume, frame: RGBDFrame, mask, table, Ts_world_obj) -> int | None:
+        """Index of the first pose ``(P, 4, 4)`` that passes ``pf``'s rejection tests."""
+        if len(Ts_world_obj) == 0:
+            return None
+        checks = pf.check(volume, frame.camera.T_cam_world @ Ts_world_obj, frame, mask, table)
+        return next((j for j, c in enumerate(checks) if c.passed), None)
 
     def _refine(self, volume, frame: RGBDFrame, mask: np.ndarray, T_world_obj: np.ndarray):
         """The registered pose refined by point-to-plane ICP on the object's observed points.

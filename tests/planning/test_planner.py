@@ -178,3 +178,35 @@ def test_active_perception_turns_the_object_half_round_on_one_ik_branch(world, p
     np.testing.assert_allclose(put.retreat[-1], planner.home[put.arm])
     with pytest.raises(ValueError, match=r"T_obj_tool must have shape \(4, 4\)"):
         planner.plan_put_down(est, pick, ap, np.eye(3))
+
+
+def test_a_blocked_last_step_releases_higher_but_not_above_the_limit(planner, monkeypatch):
+    from dataclasses import replace
+
+    from lifelong_manip.planning.placement import placements
+
+    est = ObjectEstimate.from_mesh(trimesh.creation.box((0.1, 0.06, 0.04)), np.eye(4))
+    arm = planner.gripper_arm
+    T_obj_tool = np.eye(4)
+    T_obj_tool[:3, :3] = np.diag([1.0, -1.0, -1.0])  # from above, fingers 1.5 cm down
+    T_obj_tool[:3, 3] = [0.0, 0.0, 0.005]
+    fits = placements(est, planner.cell.region)
+    pl = next(p for p in fits if (p.T_world_obj @ T_obj_tool)[2, 2] < -0.99)
+    z_release = (pl.T_world_obj @ T_obj_tool)[2, 3]
+    home = planner.model.specs[arm].home
+    free = planner.fine.segment_free
+
+    def blocked_at_the_floor(arm_, a, b, **kw):
+        # A finger by the floor: any step ending within 3 mm of the planned release.
+        z = planner.model.tool_pose(arm_, b)[2, 3]
+        return z > z_release + 0.003 and free(arm_, a, b, **kw)
+
+    monkeypatch.setattr(planner.fine, "segment_free", blocked_at_the_floor)
+    placed = planner._place(est, arm, T_obj_tool, home, pl)
+    assert placed is not None
+    z_end = planner.model.tool_pose(arm, placed[1][-1])[2, 3]
+    # The smallest rise that clears: 5 mm, the box's bottom 11 mm above the floor.
+    assert z_end == pytest.approx(z_release + 0.005, abs=1e-3)
+    # A limit of 1 cm above the floor (the box is released 6 mm above it) takes no rise.
+    monkeypatch.setattr(planner, "config", replace(planner.config, max_release_height=0.01))
+    assert planner._place(est, arm, T_obj_tool, home, pl) is None

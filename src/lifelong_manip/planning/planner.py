@@ -112,7 +112,11 @@ class PlannerConfig:
         may also grasp from below (then turn the object over; m).
     release_rises : tuple of float
         When the last step of a descent into the region is blocked (a finger by
-        the floor), the release is tried this much higher instead (m).
+        the floor), the release is tried this much higher instead, in order (m).
+    max_release_height : float
+        A rise is not taken where it would put the lowest point of Ô's shell more
+        than this above the region's floor at the release (m): the object falls
+        the rest, and the shell may reach below the object (its unseen bottom).
     """
 
     pregrasp: float = 0.10
@@ -135,7 +139,8 @@ class PlannerConfig:
     handoff_drop: float = 0.01
     handoff_heights: tuple[float, ...] = (0.10, 0.30)
     below_from: float = 0.25
-    release_rises: tuple[float, ...] = (0.01, 0.02)
+    release_rises: tuple[float, ...] = (0.005, 0.01, 0.015, 0.02)
+    max_release_height: float = 0.022
 
 
 @dataclass
@@ -449,8 +454,9 @@ class ManipulationPlanner:
             ok = q_next is not None and self.fine.segment_free(arm, q, q_next, attached=attached)
             if not ok and k == steps:
                 # The last few centimetres blocked (a finger by the floor): release higher.
+                height = bottom - self.cell.region.floor_z
                 for rise in cfg.release_rises:
-                    if rise >= above / steps:
+                    if rise >= above / steps or height + rise > cfg.max_release_height:
                         break
                     q_next = self._ik_close(arm, _translate(T, rise * _Z), q, attached, n_seeds=2)
                     ok = q_next is not None and self.fine.segment_free(

@@ -99,6 +99,18 @@ class TrackerConfig:
         source: the frame's object pixels with normals from the depth image;
         prior: the filter's pose). ``None`` fuses at the filter's pose (the
         paper's tracker). ``benchmarks/bench_pose.py`` compares the two.
+    correction_margin : float or None
+        The filter's estimate replaces the end effector's prediction
+        ``u_t x_{t-1}`` only when its support exceeds the prediction's by this
+        much, and the ICP's refinement is kept only when its support is no
+        lower, both supports counted within ``correction_threshold``: an object
+        held in the hand moves with it, and taking every frame's best fit walks
+        the pose away from it by the fit's noise (centimetres over a lift, fused
+        into the model). ``None`` always takes the filter's estimate (the
+        paper's tracker).
+    correction_threshold : float
+        The depth agreement (m) of the supports that decide a correction: tighter
+        than ``inlier_threshold``, which a few millimetres do not change.
     """
 
     n_particles: int = 200
@@ -114,6 +126,8 @@ class TrackerConfig:
     refine: ICPConfig | None = ICPConfig(
         max_distance=0.01, prior_sigma_m=0.004, prior_sigma_rad=float(np.deg2rad(2.0))
     )
+    correction_margin: float | None = 0.02
+    correction_threshold: float = 0.003
 
     def __post_init__(self) -> None:
         if self.n_particles < 1:
@@ -129,6 +143,14 @@ class TrackerConfig:
             raise ValueError(f"min_support must be in [0, 1], got {self.min_support}")
         if self.lost_after < 1:
             raise ValueError(f"lost_after must be >= 1, got {self.lost_after}")
+        if self.correction_threshold <= 0:
+            raise ValueError(
+                f"correction_threshold must be positive, got {self.correction_threshold}"
+            )
+        if self.correction_margin is not None and not 0.0 <= self.correction_margin <= 1.0:
+            raise ValueError(
+                f"correction_margin must be None or in [0, 1], got {self.correction_margin}"
+            )
 
 
 @dataclass(frozen=True)
@@ -323,13 +345,26 @@ class Tracker:
         else:
             self.T_world_obj = particles[best].copy()
         self.particles = particles[systematic_resample(weights, n, self.rng)]
-        support = _support(
-            self._model, T_cam_world @ self.T_world_obj, camera, roi, observed, cfg.inlier_threshold
-        )
+
+        def support_at(T_world_obj: np.ndarray, threshold: float) -> float:
+            T_cam_obj = T_cam_world @ T_world_obj
+            return _support(self._model, T_cam_obj, camera, roi, observed, threshold)
+
+        margin, tight = cfg.correction_margin, cfg.correction_threshold
+        if margin is not None:
+            # The object moves with the hand: the fit must earn a correction.
+            fit = support_at(self.T_world_obj, tight)
+            fit_predicted = support_at(predicted, tight)
+            if fit < fit_predicted + margin:
+                self.T_world_obj, fit = predicted.copy(), fit_predicted
+        support = support_at(self.T_world_obj, cfg.inlier_threshold)
         good = support >= cfg.min_support
         refined = False
         if good and cfg.refine is not None:
+            before = self.T_world_obj
             refined = self._refine(frame, exclude)
+            if refined and margin is not None and support_at(self.T_world_obj, tight) < fit:
+                self.T_world_obj, refined = before, False
         self.particles[0] = self.T_world_obj
         self._bad = 0 if good else self._bad + 1
         if self._bad >= cfg.lost_after:
