@@ -114,39 +114,6 @@ def test_carving_shrinks_u_and_u_holds_the_object():
     assert vol.unseen_fraction() < 0.5
 
 
-def test_one_frame_at_a_wrong_pose_does_not_carve_a_well_observed_model():
-    views = _box_views(8)
-    vol = TSDFVolume.from_bounds(BOX_LO - 0.03, BOX_HI + 0.03, CFG)
-    for _ in range(4):
-        for cam, depth, mask in views:
-            vol.integrate(depth, cam, cam.T_cam_world, mask=mask)
-    cam, depth, mask = views[0]
-    # The first view, fused with the object placed 2 truncations too near the
-    # camera: the outer half of the model's front band is then seen in free space
-    # beyond the truncation.
-    shift = 2.0 * vol.truncation
-    T_shift = np.eye(4)
-    T_shift[:3, 3] = -cam.T_world_cam[:3, 2] * shift
-    T_wrong = cam.T_cam_world @ T_shift
-    centres = _centres(vol).reshape(-1, 3)
-    c = centres @ T_wrong[:3, :3].T + T_wrong[:3, 3]
-    uv, z = cam.project(c)
-    u, v = np.clip(np.rint(uv).astype(int), 0, [cam.width - 1, cam.height - 1]).T
-    seen_free = mask[v, u] & (depth[v, u] - z > vol.truncation + 2 * VOXEL)
-    sdf = box_sdf(centres, BOX_LO, BOX_HI)
-    front = seen_free & (sdf < -VOXEL) & (sdf > -(shift - vol.truncation) + VOXEL)
-    assert front.sum() > 100
-    assert vol.conservative_mask().reshape(-1)[front].all()
-    vol.integrate(depth, cam, T_wrong, mask=mask)
-    # That band, fused 4 times from this view as surface, outweighs one frame's free space.
-    assert vol.conservative_mask().reshape(-1)[front].all()
-    assert not vol.carved.reshape(-1)[front].any()
-    # Evidence that outweighs what built the model does carve it.
-    for _ in range(40):
-        vol.integrate(depth, cam, T_wrong, mask=mask)
-    assert vol.carved.reshape(-1)[front].mean() > 0.9
-
-
 def test_first_view_initialisation_covers_the_occluded_region():
     cam, depth, mask = _box_views(1)[0]
     frame = RGBDFrame(np.full((*depth.shape, 3), 128, np.uint8), depth, cam)
@@ -217,8 +184,7 @@ def _reference_update(vol, depth, cam, T, mask):
     w = weight[upd]
     tsdf[upd] = (tsdf[upd] * w + value.reshape(vol.shape)[upd]) / (w + 1)
     weight[upd] = np.minimum(w + 1, vol.config.max_weight)
-    # Flagged only where the free-space evidence now outweighs the surface's.
-    carved = vol.carved | (carve_it.reshape(vol.shape) & (tsdf >= 0))
+    carved = vol.carved | carve_it.reshape(vol.shape)
     return tsdf, weight, carved
 
 

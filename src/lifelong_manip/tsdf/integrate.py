@@ -20,16 +20,9 @@ nearest pixel. With ``sdf = depth(pixel) - z(voxel)``:
   surface says nothing about the object.
 
 Fusion is the usual running weighted average with unit observation weight,
-the weight capped at ``max_weight``. A carved voxel is also flagged once its
-fused value is no longer negative: it was seen in free space beyond the
-truncation more than it was seen inside the object, so it is not part of the
-object even if later observations near an edge average its distance below
-zero. A voxel that many frames saw just behind the surface is not flagged by
-one frame that sees it free (a pose off by a few millimetres, as a
-registration or a tracked frame can be): a stored model's surface is not
-carved away by one bad frame, only by evidence that outweighs what built it.
-(Voxels deeper inside than the truncation were never observed; a frame that
-sees them in front of a surface still takes them out of U.)
+the weight capped at ``max_weight``. A carved voxel is also flagged: it was
+seen in free space beyond the truncation, so it is not part of the object
+even if later observations near an edge average its distance below zero.
 """
 
 from __future__ import annotations
@@ -228,8 +221,7 @@ def integrate_kernel(
                         new_w = w + 1.0
                         tsdf[i, j, k] = (tsdf[i, j, k] * w + trunc) / new_w
                         weight[i, j, k] = min(new_w, max_weight)
-                        if tsdf[i, j, k] >= 0.0:
-                            carved[i, j, k] = 1
+                        carved[i, j, k] = 1
             updated[b] = (i1 - i0) * (j1 - j0) * (k1 - k0)
             continue
         for i in range(i0, i1):
@@ -255,10 +247,10 @@ def integrate_kernel(
                     sdf = depth[v, u] - z
                     if sdf < -trunc:
                         continue  # hidden behind what the pixel sees
-                    carve_voxel = False
                     if sdf > trunc:
-                        carve_voxel = carve[v, u] - z > trunc
-                        if not carve_voxel and label != 2:
+                        if carve[v, u] - z > trunc:
+                            carved[i, j, k] = 1
+                        elif label != 2:
                             continue  # maybe the object, next to its silhouette
                         value, fuse_color = trunc, False
                     elif label == 2:
@@ -268,8 +260,6 @@ def integrate_kernel(
                     _update_voxel(
                         tsdf, weight, color, i, j, k, value, max_weight, rgb, v, u, fuse_color
                     )
-                    if carve_voxel and tsdf[i, j, k] >= 0.0:
-                        carved[i, j, k] = 1  # the free-space evidence outweighs the surface's
                     count += 1
         updated[b] = count
     return updated.sum()
