@@ -102,8 +102,6 @@ class PipelineConfig:
     refine : ICPConfig
         The point-to-plane ICP that refines an accepted registration on the
         object's observed points (a weak prior toward the particle filter's pose).
-        The refined pose must pass the registration's rejection tests too, or the
-        particle filter's is kept: it is fused into the stored model.
     refine_rejected : int
         When every hypothesis fails the rejection tests, this many of the best
         are refined and tested again (0: none); the first that passes is accepted.
@@ -659,13 +657,9 @@ class LifelongPipeline:
         pf = ParticleFilter(cfg.registration)
         result = pf.estimate(volume, frame, mask, table, self.rng)
         if result.accepted:
+            # Not tested again: a right partial model at a pose refined to the
+            # millimetre may see through a few per cent of its pixels at its edges.
             T_world_obj = self._refine(volume, frame, mask, result.T_world_obj)
-            if T_world_obj is not result.T_world_obj and not self._passes(
-                pf, volume, frame, mask, table, T_world_obj[None]
-            ):
-                # The refined pose would be fused into the model: never a worse one.
-                logger.info("refined pose of %s fails the rejection tests; kept", object_id)
-                T_world_obj = result.T_world_obj
         else:
             # The particles land within a centimetre; a thin side seen through at
             # that offset can fail a right model. The best hypotheses, refined,

@@ -1,4 +1,4 @@
-"""A stored model's registration: the refined pose faces the rejection tests too."""
+"""A stored model's registration: a rejected one's best hypotheses refined and tested again."""
 
 from __future__ import annotations
 
@@ -100,16 +100,6 @@ def test_a_right_model_off_by_a_centimetre_is_accepted_once_refined(view, monkey
     pipe = _pipeline(model, monkeypatch, rejected, refine_rejected=0)
     estimator, reason = pipe._register("obj-000001", frame, mask, table)
     assert estimator is None and "failed the rejection tests" in reason
-
-
-def test_a_refined_pose_that_fails_the_tests_is_not_fused(view, monkeypatch):
-    frame, mask, table, model = view
-    pipe = _pipeline(model, monkeypatch, lambda frame, truth: _result(frame, truth, True)[1])
-    # An ICP that slid 5 cm up: the box would float in air the camera saw through.
-    pipe._refine = lambda volume, frame, mask, T: _off(T, frame, 0.05)
-    estimator, reason = pipe._register("obj-000001", frame, mask, table)
-    assert estimator is not None and reason == ""
-    np.testing.assert_allclose(estimator.T_world_obj, model.T_world_obj, atol=1e-9)
 
 
 def test_refine_rejected_must_not_be_negative():
