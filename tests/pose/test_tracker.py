@@ -232,3 +232,27 @@ def test_pixels_in_volume_leave_out_known_free_space():
     assert not pixels_in_volume(depth, cam, T_cam_obj, vol).any()
     vol.tsdf[:, :, 5] = 0.0  # the surface band at the wall's depth
     np.testing.assert_array_equal(pixels_in_volume(depth, cam, T_cam_obj, vol), inside)
+
+
+def test_an_exact_hand_is_not_walked_off_by_the_fit(in_hand):
+    # The hand's own motion, exact: every correction the fit proposes is noise.
+    asset, poses, _, frames, n_held = in_hand
+    ee = poses[:n_held]
+    errors = {}
+    for margin in (0.02, None):
+        config = TrackerConfig(n_particles=150, correction_margin=margin)
+        tracker = Tracker(
+            _box_model(asset.mesh.extents), poses[0], np.random.default_rng(0), config
+        )
+        steps = [tracker.step(frames[k], ee[k - 1], ee[k]) for k in range(1, n_held)]
+        errors[margin] = np.mean(
+            [pose_errors(r.T_world_obj, poses[k + 1])[0] for k, r in enumerate(steps)]
+        )
+    assert errors[0.02] < 0.5 * errors[None]
+
+
+def test_correction_parameters_are_checked():
+    with pytest.raises(ValueError, match=r"correction_margin must be None or in \[0, 1\], got 2"):
+        TrackerConfig(correction_margin=2.0)
+    with pytest.raises(ValueError, match="correction_threshold must be positive, got 0"):
+        TrackerConfig(correction_threshold=0.0)
