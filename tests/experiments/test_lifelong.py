@@ -326,3 +326,13 @@ def test_two_robots_share_one_memory(tmp_path):
     assert mem.verify() == []
     assert len(mem) == len(authors)  # one record per object stored as new, none lost
     mem.close()
+
+
+def test_an_interrupt_is_remembered_even_if_a_library_swallows_it(monkeypatch):
+    import lifelong_manip.experiments.lifelong as lifelong
+
+    monkeypatch.setattr(lifelong, "_interrupted", False)
+    with pytest.raises(KeyboardInterrupt):
+        lifelong.note_interrupt(signal.SIGINT, None)
+    # Caught by someone inside a task: the sequence still stops before the next one.
+    assert lifelong._interrupted

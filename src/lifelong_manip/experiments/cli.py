@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 
 __all__ = ["add_run_parser", "default_memory_dir", "format_table"]
@@ -40,7 +42,7 @@ def format_table(results: dict) -> str:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from ..pipeline import SYSTEMS
-    from .lifelong import ExperimentOptions, OutputExistsError, run_experiment
+    from .lifelong import ExperimentOptions, OutputExistsError, note_interrupt, run_experiment
 
     systems = tuple(args.systems.split(",")) if args.systems else SYSTEMS
     options = ExperimentOptions(
@@ -62,6 +64,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         fps=args.fps,
         progress=not args.quiet,
     )
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, note_interrupt)
     try:
         results = run_experiment(options)
     except OutputExistsError as err:

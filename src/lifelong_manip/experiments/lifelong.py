@@ -306,6 +306,21 @@ class _Job:
         return self.system if self.system != "proposed" else f"proposed/{self.worker}"
 
 
+_interrupted = False
+
+
+def note_interrupt(signum, frame) -> None:
+    """SIGINT handler for the command: remember the interrupt, then raise it.
+
+    A library that catches the ``KeyboardInterrupt`` somewhere inside a task
+    (a kernel being compiled) cannot then make the run go on: the sequence
+    stops before its next task.
+    """
+    global _interrupted
+    _interrupted = True
+    raise KeyboardInterrupt
+
+
 def _run_job(job: _Job, queue=None) -> int:
     """Run one job's tasks in this process (a fresh simulator); returns tasks completed."""
     from ..sim.backend import SimRobot
@@ -342,6 +357,8 @@ def _run_job(job: _Job, queue=None) -> int:
     completed = 0
     try:
         for index in todo:
+            if _interrupted:
+                raise KeyboardInterrupt
             task = tasks[index]
             asset = assets[task.object_name]
             current.update(task=index, object=task.object_name)
@@ -527,6 +544,8 @@ def run_experiment(
         Re-raised after the jobs are stopped; the finished tasks stay in
         ``tasks.jsonl`` and the memory as it was after the last stored task.
     """
+    global _interrupted
+    _interrupted = False
     t0 = time.perf_counter()
     assets = load_objects(options.objects)  # fails before anything is written
     tasks = sequence_tasks(
