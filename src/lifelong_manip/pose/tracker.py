@@ -346,24 +346,27 @@ class Tracker:
             self.T_world_obj = particles[best].copy()
         self.particles = particles[systematic_resample(weights, n, self.rng)]
 
-        def support_at(T_world_obj: np.ndarray, threshold: float) -> float:
-            T_cam_obj = T_cam_world @ T_world_obj
-            return _support(self._model, T_cam_obj, camera, roi, observed, threshold)
+        margin = cfg.correction_margin
+        thresholds = (cfg.inlier_threshold, cfg.correction_threshold)
 
-        margin, tight = cfg.correction_margin, cfg.correction_threshold
+        def supports_at(T_world_obj: np.ndarray) -> tuple[float, ...]:
+            # (support, fit): one rendering, counted within both thresholds.
+            T_cam_obj = T_cam_world @ T_world_obj
+            return _supports(self._model, T_cam_obj, camera, roi, observed, thresholds)
+
+        support, fit = supports_at(self.T_world_obj)
         if margin is not None:
             # The object moves with the hand: the fit must earn a correction.
-            fit = support_at(self.T_world_obj, tight)
-            fit_predicted = support_at(predicted, tight)
+            support_predicted, fit_predicted = supports_at(predicted)
             if fit < fit_predicted + margin:
-                self.T_world_obj, fit = predicted.copy(), fit_predicted
-        support = support_at(self.T_world_obj, cfg.inlier_threshold)
+                self.T_world_obj = predicted.copy()
+                support, fit = support_predicted, fit_predicted
         good = support >= cfg.min_support
         refined = False
         if good and cfg.refine is not None:
             before = self.T_world_obj
             refined = self._refine(frame, exclude)
-            if refined and margin is not None and support_at(self.T_world_obj, tight) < fit:
+            if refined and margin is not None and supports_at(self.T_world_obj)[1] < fit:
                 self.T_world_obj, refined = before, False
         self.particles[0] = self.T_world_obj
         self._bad = 0 if good else self._bad + 1
@@ -430,8 +433,8 @@ class Tracker:
         self.volume.integrate(depth, camera, T_cam_obj, mask=mask, rgb=frame.rgb, skip_carved=True)
 
 
-def _support(model, T_cam_obj, camera, roi, observed, threshold) -> float:
-    """Fraction of the model's rendered pixels (observed valid) that agree within ``threshold``.
+def _supports(model, T_cam_obj, camera, roi, observed, thresholds) -> tuple[float, ...]:
+    """Fractions of the model's rendered pixels (observed valid) that agree within each threshold.
 
     ``observed (h, w)`` is the RoI's depth (0 = none); one :func:`render_depth` call.
     """
@@ -439,8 +442,9 @@ def _support(model, T_cam_obj, camera, roi, observed, threshold) -> float:
     both = (rendered > 0) & (observed > 0)
     n = int(np.count_nonzero(both))
     if n == 0:
-        return 0.0
-    return float(np.count_nonzero(both & (np.abs(rendered - observed) < threshold))) / n
+        return tuple(0.0 for _ in thresholds)
+    error = np.abs(rendered - observed)[both]
+    return tuple(float(np.count_nonzero(error < t)) / n for t in thresholds)
 
 
 def pixels_in_box(
