@@ -387,6 +387,7 @@ class LifelongPipeline:
             robot.model, robot.cell, robot.camera, config=self.config.planner
         )
         self._recognizer_args = {"delta": self.config.delta}
+        self._failed_grasps: list[tuple[str, np.ndarray]] = []
         self._template = Recognizer(**self._recognizer_args) if self.config.uses_memory else None
 
     # ------------------------------------------------------------ memory
@@ -458,6 +459,8 @@ class LifelongPipeline:
         """
         record = TaskRecord(task=int(index), system=self.config.system, robot=self.name)
         timer = _Timer(record.times)
+        # Grasps that failed in this task (tool, T_world_tool): a retry tries others.
+        self._failed_grasps = []
         try:
             for attempt in range(1 + self.config.grasp_retries):
                 try:
@@ -779,6 +782,7 @@ class LifelongPipeline:
             record.actions.extend(result.done)
             if not result.success:
                 if retry and isinstance(action, Pick) and holder[0] is None:
+                    self._failed_grasps.append((action.tool, action.T_world_tool))
                     self._back_off(action.arm, action.descend, action.approach, "pick")
                     raise _Retry(f"execution: {result.reason}")
                 if (
@@ -832,7 +836,9 @@ class LifelongPipeline:
 
         self._progress("plan", record.frames)
         with timer("planning"):
-            plan = self.planner.plan(estimator.estimate(), robot.joint_states())
+            plan = self.planner.plan(
+                estimator.estimate(), robot.joint_states(), avoid=self._failed_grasps
+            )
         if not plan.success:
             record.planned.extend(plan.kinds)
             raise _Failure(f"planning: {plan.reason}")

@@ -130,7 +130,7 @@ class _Arm:
         self.sealed = False
         return self._tool("suction off")
 
-    def follow_path(self, arm, path, on_frame=None, fps=10.0):
+    def follow_path(self, arm, path, on_frame=None, fps=10.0, stop_at_contact=False):
         self.calls.append((arm, np.asarray(path)))
         return MotionResult(True, holding={"left": self.sealed})
 
@@ -182,7 +182,7 @@ class _HandoffPlanner:
         place = Place("right", 0, np.eye(4), _path(6), _path(7), _path(8))
         return [handoff, place]
 
-    def plan(self, est, state):
+    def plan(self, est, state, avoid=()):
         pick = Pick("left", "suction", np.eye(4), np.eye(4), _path(0), _path(0), _path(0))
         return TaskPlan(True, [pick, *self._rest()])
 
@@ -247,7 +247,7 @@ class _PutDownPlanner:
     def __init__(self, second_needs_look=False):
         self.calls, self.second_needs_look = [], second_needs_look
 
-    def plan(self, est, state):
+    def plan(self, est, state, avoid=()):
         self.calls.append("plan")
         pick = Pick("left", "suction", np.eye(4), np.eye(4), _path(0), _path(1), _path(2))
         if len(self.calls) == 1 or self.second_needs_look:
@@ -310,3 +310,40 @@ def test_an_object_is_put_down_once_at_most():
         else:
             raise AssertionError("no plan from the hand a second time must fail the task")
         assert planner.calls.count("put down") == int(put_down)
+
+
+class _MissedPickPlanner(_HandoffPlanner):
+    """A gripper pick that misses; the grasps it was told to avoid are kept."""
+
+    def __init__(self):
+        super().__init__()
+        self.avoided = []
+
+    def plan(self, est, state, avoid=()):
+        self.avoided.append(list(avoid))
+        T = np.eye(4)
+        T[:3, 3] = (0.45, 0.0, 0.1)
+        pick = Pick("right", "gripper", np.eye(4), T, _path(0), _path(1), _path(2))
+        return TaskPlan(True, [pick, Place("right", 0, np.eye(4), _path(6), _path(7), _path(8))])
+
+
+def test_a_missed_pick_is_retried_with_that_grasp_avoided():
+    from lifelong_manip.pipeline import _Retry
+
+    robot, planner = _Arm(misses=1), _MissedPickPlanner()
+    pipe = LifelongPipeline(robot, PipelineConfig(system="no_reuse"), planner=planner)
+    record = TaskRecord(task=0, system="no_reuse")
+    pipe._failed_grasps = []
+    try:
+        pipe._plan_and_execute(record, _Timer(record.times), _HeldEstimator(np.eye(4)), [], True)
+    except _Retry:
+        pass
+    else:
+        raise AssertionError("a missed pick with a retry left must ask for the retry")
+    ((tool, T),) = pipe._failed_grasps
+    assert tool == "gripper"
+    np.testing.assert_allclose(T[:3, 3], (0.45, 0.0, 0.1))
+    # The retry's plan is told to avoid it.
+    pipe._plan_and_execute(record, _Timer(record.times), _HeldEstimator(np.eye(4)), [], False)
+    assert planner.avoided[0] == [] and len(planner.avoided[1]) == 1
+    assert record.success

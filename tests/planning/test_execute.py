@@ -23,7 +23,7 @@ class _Robot:
 
     def __init__(self, drop_on=None):
         self.model, self.calls, self.moves, self.drop_on = _Model(), [], 0, drop_on
-        self.held = False
+        self.held, self.contact_on = False, None
 
     def suction_on(self):
         self.calls.append("suction on")
@@ -39,10 +39,19 @@ class _Robot:
         self.calls.append("open")
         return ActionResult(True)
 
-    def follow_path(self, arm, path, on_frame=None, fps=10.0):
+    def follow_path(self, arm, path, on_frame=None, fps=10.0, stop_at_contact=False):
         self.moves += 1
+        self.calls.append(("guarded" if stop_at_contact else "move", np.asarray(path)[:, 0]))
         if self.moves == self.drop_on:
             self.held = False
+        if stop_at_contact and self.contact_on is not None:
+            # Stops at the floor (or, blocked, short of it): either way it lets go there.
+            return MotionResult(
+                self.contact_on == "contact",
+                "" if self.contact_on == "contact" else "blocked",
+                holding={"left": self.held, "right": False},
+                contact=self.contact_on == "contact",
+            )
         return MotionResult(True, holding={"left": self.held, "right": False})
 
 
@@ -70,3 +79,26 @@ def test_let_go_uses_the_arms_own_tool():
     let_go(robot, "left")
     let_go(robot, "right")
     assert robot.calls == ["suction off", "open"]
+
+
+def _path(*values):
+    return np.array([[v] * 7 for v in values], dtype=np.float64)
+
+
+def test_the_last_step_of_a_descent_and_the_guard_are_one_guarded_motion():
+    for stop in (None, "contact", "blocked"):
+        robot = _Robot()
+        robot.contact_on = stop
+        z = np.zeros((1, 7))
+        pick = Pick("left", "suction", np.eye(4), np.eye(4), z, z, z)
+        place = Place("left", 0, np.eye(4), _path(1), _path(2, 3, 4), _path(9), guard=_path(5, 6))
+        result = execute_plan(robot, TaskPlan(True, [pick, place]))
+        assert result.success and result.done == ["pick", "place"], (stop, result.reason)
+        moves = [c for c in robot.calls if isinstance(c, tuple)][3:]  # after the pick's three
+        kinds = [kind for kind, _ in moves]
+        assert kinds == ["move", "move", "guarded", "move"]
+        np.testing.assert_array_equal(moves[1][1], [2, 3])  # the descent but its last step
+        np.testing.assert_array_equal(moves[2][1], [4, 5, 6])  # its last step and the guard
+        # Let go where the guarded motion ended, then the retreat.
+        i = robot.calls.index("suction off")
+        assert robot.calls[i - 1] is moves[2] and robot.calls[i + 1] is moves[3]

@@ -104,11 +104,16 @@ def _on_table(z):
     return T
 
 
-def test_a_pick_approaches_and_lifts_along_straight_lines(world, planner):
+def _flat_sugar_box(world):
+    """The oracle estimate of a sugar box lying flat on the table, arms at home."""
     _reset(world)
     asset = builtin_object("sugar_box")
     body = world.setup_task(Task(0, "sugar_box", 2, 0.3, (0.45, 0.0)), asset)
-    est = ObjectEstimate.from_mesh(asset.mesh, world.judge.object_pose(body))
+    return ObjectEstimate.from_mesh(asset.mesh, world.judge.object_pose(body))
+
+
+def test_a_pick_approaches_and_lifts_along_straight_lines(world, planner):
+    est = _flat_sugar_box(world)
     plan = planner.plan(est)
     assert plan.success, plan.reason
     pick = plan.actions[0]
@@ -210,3 +215,75 @@ def test_a_blocked_last_step_releases_higher_but_not_above_the_limit(planner, mo
     # A limit of 1 cm above the floor (the box is released 6 mm above it) takes no rise.
     monkeypatch.setattr(planner, "config", replace(planner.config, max_release_height=0.01))
     assert planner._place(est, arm, T_obj_tool, home, pl) is None
+
+
+def test_the_guarded_descent_reaches_past_the_floor_from_the_seen_bottom(planner, monkeypatch):
+    from dataclasses import replace
+
+    from lifelong_manip.planning.placement import placements
+
+    est = ObjectEstimate.from_mesh(trimesh.creation.box((0.08, 0.06, 0.08)), np.eye(4))
+    arm = planner.gripper_arm
+    T_obj_tool = np.eye(4)
+    T_obj_tool[:3, :3] = np.diag([1.0, -1.0, -1.0])  # from above, the fingers well up
+    T_obj_tool[:3, 3] = [0.0, 0.0, 0.04]
+    pl = next(
+        p
+        for p in placements(est, planner.cell.region)
+        if (p.T_world_obj @ T_obj_tool)[2, 2] < -0.99
+    )
+    placed = planner._place(est, arm, T_obj_tool, planner.model.specs[arm].home, pl)
+    assert placed is not None
+    q_release = placed[1][-1]
+    T_release = planner.model.tool_pose(arm, q_release)
+    floor = planner.cell.region.floor_z
+    gap = est.moved(T_release @ np.linalg.inv(T_obj_tool)).world_shell()[:, 2].min() - floor
+    cfg = planner.config
+
+    def depth_of(guard):
+        poses = [planner.model.tool_pose(arm, q) for q in guard]
+        for T in poses:  # straight down, orientation kept
+            assert np.linalg.norm(T[:2, 3] - T_release[:2, 3]) < 1e-3
+            np.testing.assert_allclose(T[:3, :3], T_release[:3, :3], atol=1e-3)
+        z = np.array([T[2, 3] for T in poses])
+        assert np.all(np.diff(z) < 0)
+        return T_release[2, 3] - z[-1]
+
+    # A complete estimate: down to its bottom at the floor, and guard_past beyond.
+    complete = planner._guard(est, arm, T_obj_tool, q_release)
+    assert depth_of(complete) == pytest.approx(gap + cfg.guard_past, abs=1e-3)
+    # Seen only down to 2 cm above its bottom, U 3 cm deeper than the box: the
+    # guard follows S.
+    top = est.surface[:, 2] > -0.02
+    partial = ObjectEstimate(
+        est.surface[top],
+        est.normals[top],
+        np.vstack([est.shell, est.shell - [0.0, 0.0, 0.03]]),
+        est.box,
+        est.T_world_obj,
+        est.volume,
+    )
+    want = min(cfg.guard_depth, gap + 0.02 + cfg.guard_past)
+    assert depth_of(planner._guard(partial, arm, T_obj_tool, q_release)) == pytest.approx(
+        want, abs=1e-3
+    )
+    monkeypatch.setattr(planner, "config", replace(cfg, guard_depth=0.0))
+    assert planner._guard(partial, arm, T_obj_tool, q_release).shape == (0, 7)
+
+
+def test_a_grasp_to_avoid_is_not_planned_again(world, planner):
+    est = _flat_sugar_box(world)
+    first = planner.plan(est)
+    assert first.success, first.reason
+    pick = first.actions[0]
+    again = planner.plan(est, avoid=[(pick.tool, pick.T_world_tool)])
+    assert again.success, again.reason
+    other = again.actions[0]
+    T, A = other.T_world_tool, pick.T_world_tool
+    assert (
+        other.tool != pick.tool
+        or np.linalg.norm(T[:3, 3] - A[:3, 3]) >= 0.02
+        or T[:3, 2] @ A[:3, 2] <= np.cos(np.deg2rad(25.0))
+    )
+    # The avoided grasps are this plan's only: the next plan may take it again.
+    assert planner.plan(est).actions[0].T_world_tool == pytest.approx(A)

@@ -210,3 +210,42 @@ def test_an_object_put_back_on_the_table_may_be_picked_again(world, robot):
     robot.suction_off()
     assert _go(robot, "left", [*PICK_XY, 0.3]).success
     world.settle()
+
+
+def test_a_guarded_descent_stops_with_the_box_on_the_floor(world, robot):
+    body = _pick_flat_box(world, robot)
+    c = world.region.T_world_region[:3, 3] + np.array([-0.03, 0.05, 0.0])
+    assert _go(robot, "left", [c[0], c[1], 0.30]).success
+    # Unguarded and in free air, a guarded motion reaches the end of its path.
+    free = _go(robot, "left", [c[0], c[1], world.region.floor_z + 0.12], stop_at_contact=True)
+    assert free.success and not free.contact and free.holding["left"], free.reason
+    # Aimed 3 cm below where the box's bottom meets the floor: it stops at contact.
+    down = _go(
+        robot, "left", [c[0], c[1], world.region.floor_z + 0.045 - 0.03], stop_at_contact=True
+    )
+    assert down.success and down.contact and down.holding["left"], down.reason
+    bottom = world.judge.object_mesh(body).bounds[0, 2] - world.region.floor_z
+    assert abs(bottom) < 0.003
+    robot.suction_off()
+    _go(robot, "left", [c[0], c[1], 0.30])
+    world.settle()
+    verdict = world.judge.verdict()
+    assert verdict.success and not verdict.dropped, verdict.reason
+
+
+def test_a_guarded_motion_holding_nothing_is_an_ordinary_one(world, robot):
+    world.clear_objects()
+    q = _ik(robot, "right", [0.45, -0.05, 0.25])
+    result = robot.follow_path("right", [q], stop_at_contact=True)
+    assert result.success and not result.contact, result.reason
+
+
+def test_a_guarded_motion_into_the_table_stops_blocked_and_soon(world, robot):
+    world.clear_objects()
+    assert _go(robot, "right", [0.45, -0.05, 0.25]).success
+    assert _go(robot, "right", [0.45, -0.05, 0.06]).success
+    # The table top is z = 0: the fingers meet it 2 to 3 cm before the end.
+    result = _go(robot, "right", [0.45, -0.05, -0.03], stop_at_contact=True)
+    assert not result.success and not result.contact
+    assert "blocked" in result.reason
+    assert result.max_error < 0.1  # stopped at once, not after 0.2 rad of push

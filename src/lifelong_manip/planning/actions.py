@@ -157,6 +157,11 @@ class Place:
         The object's planned pose at release.
     to_above, descend, retreat : (n, 7) float64
         Over the region, down to the release pose, back up and home.
+    guard : (k, 7) float64
+        After the descent, further straight down; the descent's last step and
+        this are one guarded motion (it stops where the object meets the floor):
+        the estimate's bottom may be unseen space below the object, and letting
+        go there would drop it. Empty for none.
     """
 
     arm: str
@@ -166,6 +171,7 @@ class Place:
     descend: np.ndarray
     retreat: np.ndarray
     kind: str = "place"
+    guard: np.ndarray = field(default_factory=lambda: np.zeros((0, 7)))
 
     def __str__(self) -> str:
         return f"place with the {self.arm} arm in orientation {self.placement}"
@@ -179,6 +185,7 @@ class Place:
             "T_world_obj": _arr(self.T_world_obj),
             "to_above": _arr(self.to_above),
             "descend": _arr(self.descend),
+            "guard": _arr(self.guard),
             "retreat": _arr(self.retreat),
         }
 

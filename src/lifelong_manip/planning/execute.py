@@ -74,17 +74,28 @@ class _Runner:
         self.frames = 0
         self.held: set[str] = set()
 
-    def move(self, arm: str, path: np.ndarray, what: str, contact_ok: bool = False) -> str:
+    def move(
+        self,
+        arm: str,
+        path: np.ndarray,
+        what: str,
+        contact_ok: bool = False,
+        stop_at_contact: bool = False,
+    ) -> str:
         """Follow a path; a failure ends the execution unless ``contact_ok``.
 
         ``contact_ok`` is for the last approach to a grasp, which ends against the
         object: stopping short there is what a guarded move does, and the tool
-        itself then says whether it holds. Returns the motion's failure reason.
+        itself then says whether it holds. ``stop_at_contact`` asks the robot for
+        a guarded motion (it stops where the held object meets something).
+        Returns the motion's failure reason.
         """
         path = np.asarray(path, dtype=np.float64)
         if path.size == 0:
             return ""
-        result: MotionResult = self.robot.follow_path(arm, path, self.on_frame, self.fps)
+        result: MotionResult = self.robot.follow_path(
+            arm, path, self.on_frame, self.fps, stop_at_contact=stop_at_contact
+        )
         self.frames += result.frames
         dropped = sorted(a for a in self.held if result.holding.get(a) is False)
         if dropped:
@@ -191,7 +202,16 @@ def execute_plan(
                 run.move(action.arm, action.retreat, "retreat from the put-down")
             elif isinstance(action, Place):
                 run.move(action.arm, action.to_above, "over the region")
-                run.move(action.arm, action.descend, "descent into the region")
+                descend = np.asarray(action.descend, dtype=np.float64).reshape(-1, 7)
+                run.move(action.arm, descend[:-1], "descent into the region")
+                # The last step and on down until the object rests on the floor
+                # (its bottom may be higher or lower than the estimate's), then
+                # let go: where it meets the floor first, it is let go there.
+                guarded = np.vstack([descend[-1:], np.reshape(action.guard, (-1, 7))])
+                stopped = run.move(action.arm, guarded, "guarded descent", True, True)
+                logger.info(
+                    "guarded descent (%d waypoints): %s", len(guarded), stopped or "reached its end"
+                )
                 run.release(action.arm, _tool_of(robot, action.arm))
                 run.move(action.arm, action.retreat, "retreat")
             else:

@@ -36,6 +36,7 @@ from __future__ import annotations
 import logging
 import time
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -117,6 +118,11 @@ class PlannerConfig:
         A rise is not taken where it would put the lowest point of Ô's shell more
         than this above the region's floor at the release (m): the object falls
         the rest, and the shell may reach below the object (its unseen bottom).
+    guard_past, guard_depth : float
+        After the descent, a guarded motion goes on straight down until the
+        object meets the floor (the robot stops it there): as far as the higher of
+        S's and Ô's bottoms is above the floor at the release, plus
+        ``guard_past``, and at most ``guard_depth`` (m). 0 ``guard_depth``: none.
     """
 
     pregrasp: float = 0.10
@@ -141,6 +147,8 @@ class PlannerConfig:
     below_from: float = 0.25
     release_rises: tuple[float, ...] = (0.005, 0.01, 0.015, 0.02)
     max_release_height: float = 0.022
+    guard_past: float = 0.02
+    guard_depth: float = 0.05
 
 
 @dataclass
@@ -227,6 +235,7 @@ class ManipulationPlanner:
         self.home = {a: np.asarray(s.home, dtype=np.float64) for a, s in model.specs.items()}
         self._fails: Counter = Counter()
         self._grasps: tuple | None = None
+        self._avoid: tuple[tuple[str, np.ndarray], ...] = ()
 
     def _no(self, why: str) -> None:
         """Count why a candidate was dropped (reported when the task fails)."""
@@ -352,7 +361,16 @@ class ManipulationPlanner:
                         keep is None or keep(T_obj_tool) is not None
                     ):
                         out.append((T_obj_tool, T))
-        return out
+        return [pose for pose in out if not self._avoided(tool, pose[1])]
+
+    def _avoided(self, tool: str, T_world_tool: np.ndarray) -> bool:
+        """Whether a grasp is like one that failed on this object (2 cm, 25 degrees)."""
+        return any(
+            tool == t
+            and np.linalg.norm(T_world_tool[:3, 3] - A[:3, 3]) < 0.02
+            and T_world_tool[:3, 2] @ A[:3, 2] > np.cos(np.deg2rad(25.0))
+            for t, A in self._avoid
+        )
 
     def _pick(
         self, est: ObjectEstimate, arm: str, tool: str, T_obj_tool, T, q_from
@@ -555,7 +573,41 @@ class ManipulationPlanner:
             to_above,
             descent,
             np.vstack([descent[::-1][1:], q_above[None], back]),
+            guard=self._guard(est, arm, T_obj_tool, descent[-1]),
         )
+
+    def _guard(
+        self, est: ObjectEstimate, arm: str, T_obj_tool: np.ndarray, q_release: np.ndarray
+    ) -> np.ndarray:
+        """Waypoints ``(k, 7)`` of the guarded motion down from the release (k may be 0).
+
+        The object's bottom at the release is where the higher of S's and Ô's
+        bottoms is (U may reach below the object into space never seen): the
+        motion goes down that far above the floor plus ``guard_past``, at most
+        ``guard_depth``, in 5 mm steps, and ends before the first step where the
+        arm itself (the object aside: it is to meet the floor) would collide.
+        """
+        cfg = self.config
+        if cfg.guard_depth <= 0:
+            return np.zeros((0, 7))
+        T_tool = self.model.tool_pose(arm, q_release)
+        at = est.moved(T_tool @ invert_transform(T_obj_tool))
+        floor = self.cell.region.floor_z
+        seen = at.world_surface()[0]
+        bottom = max(seen[:, 2].min() if len(seen) else -np.inf, at.world_shell()[:, 2].min())
+        depth = min(cfg.guard_depth, bottom - floor + cfg.guard_past)
+        out, q = [], np.asarray(q_release, dtype=np.float64)
+        chain, link = self.model.chains[arm], self.model.specs[arm].tool.link
+        for k in range(1, int(np.ceil(depth / 0.005)) + 1):
+            T_k = _translate(T_tool, -min(0.005 * k, depth) * _Z)
+            q_k = chain.inverse_kinematics(link, T_k, [q])
+            if q_k is None or np.max(np.abs(q_k - q)) > 0.35:
+                break
+            if not self.fine.segment_free(arm, q, q_k):
+                break
+            out.append(q_k)
+            q = q_k
+        return np.array(out).reshape(-1, 7)
 
     def _as_pick(self, est: ObjectEstimate, p: _Pick, q_start: np.ndarray) -> Pick | None:
         approach = self._path(p.arm, q_start, p.q_pre, obstacles=est.world_shell())
@@ -572,7 +624,12 @@ class ManipulationPlanner:
         )
 
     # ----------------------------------------------------------- decision
-    def plan(self, estimate: ObjectEstimate, state: RobotState | None = None) -> TaskPlan:
+    def plan(
+        self,
+        estimate: ObjectEstimate,
+        state: RobotState | None = None,
+        avoid: Sequence[tuple[str, np.ndarray]] = (),
+    ) -> TaskPlan:
         """Plan the task for an object on the table.
 
         Parameters
@@ -581,6 +638,10 @@ class ManipulationPlanner:
             Ô at its estimated pose.
         state : RobotState, optional
             Where the arms are (default: home).
+        avoid : sequence of (str, (4, 4) float64)
+            Grasps that failed on this object, as ``(tool, T_world_tool)`` with
+            tool ``"suction"`` or ``"gripper"``: picks of that tool within 2 cm
+            and 25 degrees of approach of one of them are not tried.
 
         Returns
         -------
@@ -589,7 +650,11 @@ class ManipulationPlanner:
         """
         t0 = time.perf_counter()
         self._fails = Counter()
-        plan = self._plan(estimate, state)
+        self._avoid = tuple((str(t), np.asarray(T, dtype=np.float64)) for t, T in avoid)
+        try:
+            plan = self._plan(estimate, state)
+        finally:
+            self._avoid = ()
         if not plan.success and self._fails:
             top = "; ".join(f"{n} x {why}" for why, n in self._fails.most_common(4))
             plan.reason = f"{plan.reason} ({top})"

@@ -88,6 +88,9 @@ class MotionResult:
         Whether each tool still holds the object at the end.
     state : RobotState or None
         Joint states at the end.
+    contact : bool
+        A guarded motion (``stop_at_contact``) stopped because the held object
+        met something; ``success`` is then True.
     """
 
     success: bool
@@ -97,6 +100,7 @@ class MotionResult:
     max_error: float = 0.0
     holding: dict[str, bool] = field(default_factory=dict)
     state: RobotState | None = None
+    contact: bool = False
 
     def to_dict(self) -> dict:
         """JSON-friendly form."""
@@ -108,6 +112,7 @@ class MotionResult:
             "max_error": self.max_error,
             "holding": dict(self.holding),
             "state": None if self.state is None else self.state.to_dict(),
+            "contact": self.contact,
         }
 
 
@@ -147,8 +152,14 @@ class Robot(Protocol):
         path: np.ndarray,
         on_frame: FrameCallback | None = None,
         fps: float = DEFAULT_FPS,
+        stop_at_contact: bool = False,
     ) -> MotionResult:
-        """Move ``arm`` through the waypoints ``path (n, 7)`` (rad), capturing ``fps`` frames/s."""
+        """Move ``arm`` through the waypoints ``path (n, 7)`` (rad), capturing ``fps`` frames/s.
+
+        With ``stop_at_contact`` the motion is guarded: it stops, successfully and
+        with ``contact`` set in the result, where the object the arm holds meets
+        something (a wrist force sensor's reading changes).
+        """
         ...
 
     def suction_on(self) -> ActionResult:

@@ -91,6 +91,17 @@ class SimRobot:
     block_error: float = 0.2
     #: Joint error (rad) within which the end of a path is reached.
     reach_tolerance: float = 0.01
+    #: External force on the held object (N, the mean of the last few steps) that a
+    #: guarded motion takes as contact (a wrist force sensor with the payload's
+    #: weight and inertia compensated).
+    contact_force: float = 1.5
+    #: A guarded motion moves at this fraction of ``max_speed`` (slow enough to
+    #: stop within a millimetre or two), and takes the arm as blocked (a finger
+    #: on the floor, felt in the joint torques) at this joint error (rad) for
+    #: ``guard_block_time`` (s).
+    guard_speed: float = 0.1
+    guard_block_error: float = 0.02
+    guard_block_time: float = 0.1
 
     def __init__(
         self,
@@ -161,6 +172,22 @@ class SimRobot:
                 self.world.judge.note_lost(arm, why)
                 logger.info("%s arm lost its object: %s", arm, why)
 
+    def _external_force(self, body: int) -> np.ndarray:
+        """Force (N, world) on ``body`` from everything but the robot.
+
+        What a wrist force sensor feels of the held object's contacts, its weight
+        and inertia compensated.
+        """
+        cid = self.world.client.id
+        robot_bodies = set(self._bodies.bodies.values())
+        total = np.zeros(3)
+        for c in p.getContactPoints(bodyA=body, physicsClientId=cid):
+            if c[2] in robot_bodies:
+                continue
+            # On A (the object): the normal force along B's normal, and friction.
+            total += c[9] * np.asarray(c[7]) + c[10] * np.asarray(c[11]) + c[12] * np.asarray(c[13])
+        return total
+
     def _drop(self, arm: str) -> None:
         hold = self._holds.pop(arm, None)
         if hold is not None:
@@ -172,6 +199,7 @@ class SimRobot:
         path: np.ndarray,
         on_frame: FrameCallback | None = None,
         fps: float = DEFAULT_FPS,
+        stop_at_contact: bool = False,
     ) -> MotionResult:
         """Move ``arm`` through ``path (n, 7)`` by position control, capturing frames.
 
@@ -187,6 +215,13 @@ class SimRobot:
             ``False`` stops the arm where it is.
         fps : float
             Frames per second of simulated time (0 captures none).
+        stop_at_contact : bool
+            A guarded motion: the arm stops where the object it holds meets
+            something with more than :attr:`contact_force` (e.g. it rests on the
+            floor); the result then has ``contact`` set and ``success`` True. It
+            moves at ``guard_speed`` of the speed, and the arm is taken as
+            blocked sooner (``guard_block_error``). Without a held object only
+            the arm's own blocking stops it.
 
         Returns
         -------
@@ -198,7 +233,8 @@ class SimRobot:
         robot = self._bodies
         dt = 1.0 / 240.0
         wps = np.vstack([robot.joint_positions(arm), path])
-        seg = np.abs(np.diff(wps, axis=0)).max(axis=1) / self.max_speed
+        speed = self.max_speed * (self.guard_speed if stop_at_contact else 1.0)
+        seg = np.abs(np.diff(wps, axis=0)).max(axis=1) / speed
         times = np.concatenate([[0.0], np.cumsum(np.maximum(seg, 1e-6))])
         t_end = float(times[-1])
         period = 1.0 / fps if fps > 0 else np.inf
@@ -207,6 +243,14 @@ class SimRobot:
         blocked_for = 0.0
         settle_limit = t_end + 1.0
         reason = ""
+        guard = self._holds.get(arm) if stop_at_contact else None
+        block_error, block_time = (
+            (self.guard_block_error, self.guard_block_time)
+            if stop_at_contact
+            else (self.block_error, 0.25)
+        )
+        recent: list[np.ndarray] = []
+        contact = False
         while True:
             if on_frame is not None and t >= next_frame - 1e-9:
                 frame = self.capture()
@@ -230,8 +274,19 @@ class SimRobot:
             q = robot.joint_positions(arm)
             err = float(np.abs(q - q_des).max())
             max_error = max(max_error, err)
-            blocked_for = blocked_for + dt if err > self.block_error else 0.0
-            if blocked_for > 0.25:
+            blocked_for = blocked_for + dt if err > block_error else 0.0
+            if guard is not None and arm in self._holds:
+                recent = [*recent[-2:], self._external_force(guard.body)]
+                force = float(np.linalg.norm(np.mean(recent, axis=0)))
+                if force > self.contact_force:
+                    contact = True
+                    logger.info(
+                        "follow_path: contact (%.1f N on the held object) at %.0f %% of the path",
+                        force,
+                        100 * min(t / max(t_end, 1e-9), 1.0),
+                    )
+                    break
+            if blocked_for > block_time:
                 reason = (
                     f"the {arm} arm is blocked: {err:.2f} rad behind its path at "
                     f"{100 * min(t / max(t_end, 1e-9), 1.0):.0f} % of it"
@@ -245,12 +300,14 @@ class SimRobot:
                     f"({np.abs(q - wps[-1]).max():.3f} rad away)"
                 )
                 break
-        if reason:
+        if reason or contact:
             robot.command(arm, robot.joint_positions(arm))  # hold where it stopped
+        if reason:
             logger.info("follow_path: %s", reason)
         return MotionResult(
             success=not reason,
-            reason=reason,
+            reason=reason or ("stopped at contact" if contact else ""),
+            contact=contact,
             frames=frames,
             duration=t,
             max_error=max_error,
