@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
 import subprocess
@@ -99,6 +100,22 @@ def test_records_with_a_line_cut_by_a_crash(tmp_path):
     with pytest.raises(ValueError, match="line 2"):
         read_records(path)
     assert read_records(tmp_path / "missing.jsonl") == []
+
+
+def test_a_job_log_takes_info_and_the_console_keeps_its_level(tmp_path, caplog):
+    from lifelong_manip.experiments.lifelong import _job_log
+
+    package = logging.getLogger("lifelong_manip")
+    level, propagate = package.level, package.propagate
+    with caplog.at_level(logging.WARNING):
+        with _job_log(tmp_path, "proposed/1") as path:
+            logging.getLogger("lifelong_manip.pipeline").info("an info line")
+            logging.getLogger("lifelong_manip.pipeline").warning("a warning line")
+    text = path.read_text()
+    assert path.name == "proposed-1.log"
+    assert "an info line" in text and "a warning line" in text
+    assert [r.getMessage() for r in caplog.records] == ["a warning line"]
+    assert (package.level, package.propagate) == (level, propagate)
 
 
 def test_bad_input_gets_clear_errors(tmp_path):
@@ -232,6 +249,8 @@ def test_ctrl_c_keeps_finished_tasks_and_resume_completes_them(run_dir):
     assert len(keys) == len(set(keys)), "a finished task was run again"
     assert records[0] == run_dir["first"][0]
     assert "Table I" in resumed.stdout
+    results = json.loads((run_dir["root"] / "out" / "results.json").read_text())
+    assert results["resumed"] is True  # its wall_s is the resumed part's only
 
 
 @pytest.mark.slow
@@ -268,6 +287,12 @@ def test_the_output_folder_holds_parsable_results(run_dir):
     for name in ("summary.md", "report.html", "cumulative_success.png", "sequence.json"):
         assert (out / name).stat().st_size > 0
     assert "Table I" in (out / "summary.md").read_text()
+    # One INFO log per job, appended across the killed run and its resumption.
+    logs = {p.name: p.read_text() for p in (out / "logs").iterdir()}
+    assert set(logs) == {"proposed-0.log", "baseline.log"}
+    for text in logs.values():
+        assert "task 1: mustard_bottle" in text and "the judge's verdict" in text
+    assert "INFO" not in run_dir["resumed"].stderr  # the console stays at WARNING
     memory = ObjectMemory(run_dir["root"] / "mem", create=False)
     assert len(memory) == 1 and memory.verify() == []
     info = memory.info(first_id(out))

@@ -176,14 +176,31 @@ def test_summary_sections(run):
     assert f"mean {results['proposed']['uncertainty_ratio_mean']:.2f}" in summary
     assert "| cracker_box | 2.1 | 3.0 | met |" in summary
     assert "512.3 s (0:08:32)" in summary
-    # Every failed task is listed with its reason, counted by kind (numbers as #).
+    # Every failed task is listed with its reason, counted by kind (numbers as #,
+    # details in parentheses dropped).
     failed = [r for r in records if not r["success"]]
     assert failed
     for r in failed:
         assert r["reason"].replace("|", "\\|") in summary
     if any("touched bin wall" in r["reason"] for r in failed):
-        assert "touched bin wall at t = # s (# mm)" in summary
+        assert "touched bin wall at t = # s |" in summary
     assert "## Failure reasons per system" in summary
+
+
+def test_failure_kinds_drop_the_details_in_parentheses():
+    from lifelong_manip.experiments.report import _reason_kinds
+
+    reason = (
+        "planning after active perception: no placement can be reached (6 x the tool "
+        "would not point down; 4 x no clear descent); put down: no grasp (66 x pre-grasp "
+        "in collision (left arm); 10 x out of reach)"
+    )
+    assert _reason_kinds(reason) == [
+        "planning after active perception: no placement can be reached",
+        "put down: no grasp",
+    ]
+    assert _reason_kinds("released 3.8 cm above its support") == ["released # cm above its support"]
+    assert _reason_kinds("") == []
 
 
 def test_put_downs_are_counted_per_system(run, tmp_path):

@@ -12,7 +12,9 @@
     ``times["rendering"]``, the simulator's share of the others (its frames).
 ``results.json``
     The counts per system (:func:`summarize`), the proposed system's
-    recognition, rejection, uncertainty and Chamfer figures, ``wall_s``.
+    recognition, rejection, uncertainty and Chamfer figures, ``wall_s`` (this
+    invocation's: after ``--resume``, only the resumed part, and ``resumed`` is
+    true).
 ``sequence.json``
     The tasks and the options, so that ``--resume`` goes on with the same ones.
 ``summary.md``, ``report.html``, PNG plots
@@ -74,6 +76,8 @@ LABELS_NAME = "evaluation-labels.jsonl"
 RECORDS_NAME = "tasks.jsonl"
 SEQUENCE_NAME = "sequence.json"
 RESULTS_NAME = "results.json"
+#: One INFO log per job (``proposed-0.log``, ``baseline.log``, ...) in this subfolder.
+LOGS_DIR = "logs"
 
 
 class OutputExistsError(FileExistsError):
@@ -281,6 +285,44 @@ def _labels(memory_root: Path) -> dict[str, dict]:
 
 
 # ------------------------------------------------------------------------- jobs
+class _Forward(logging.Handler):
+    """Pass the package's records at ``level`` and above on to the root handlers."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        for handler in logging.getLogger().handlers:
+            if record.levelno >= handler.level:
+                handler.handle(record)
+
+
+@contextlib.contextmanager
+def _job_log(out: Path, key: str):
+    """Log the package at INFO into ``out/logs/<key>.log`` while a job runs.
+
+    The file is appended to, so a resumed run goes on with it; the console
+    keeps the level it had (WARNING unless ``--verbose``).
+    """
+    path = out / LOGS_DIR / f"{key.replace('/', '-')}.log"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    package = logging.getLogger("lifelong_manip")
+    old = package.level, package.propagate
+    to_file = logging.FileHandler(path, encoding="utf-8")
+    to_file.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+    to_file.setLevel(logging.INFO)
+    console = _Forward(level=logging.getLogger().getEffectiveLevel())
+    package.addHandler(to_file)
+    package.addHandler(console)
+    package.setLevel(min(logging.INFO, console.level))
+    package.propagate = False
+    try:
+        yield path
+    finally:
+        package.removeHandler(to_file)
+        package.removeHandler(console)
+        package.setLevel(old[0])
+        package.propagate = old[1]
+        to_file.close()
+
+
 def _configs(system: str, options: ExperimentOptions, seed: int) -> PipelineConfig:
     cfg = PipelineConfig(system=system, fps=options.fps, seed=seed, delta=options.delta)
     if options.fast:
@@ -355,6 +397,8 @@ def _run_job(job: _Job, queue=None) -> int:
         memory = LifelongPipeline.open_memory(options.memory)
     pipeline = LifelongPipeline(robot, config, memory=memory, name=name, progress=progress)
     completed = 0
+    log = contextlib.ExitStack()
+    log.enter_context(_job_log(options.out, job.key))
     try:
         for index in todo:
             if _interrupted:
@@ -362,6 +406,7 @@ def _run_job(job: _Job, queue=None) -> int:
             task = tasks[index]
             asset = assets[task.object_name]
             current.update(task=index, object=task.object_name)
+            logger.info("%s task %d: %s", job.key, index, task.object_name)
             known = {v["object"] for v in _labels(options.memory).values()} if memory else set()
             robot.reset()
             body = world.setup_task(task, asset)
@@ -371,6 +416,7 @@ def _run_job(job: _Job, queue=None) -> int:
             record.times["rendering"] = world.render_s - render_before  # within the others
             world.settle(max_steps=VERDICT_SETTLE_STEPS)
             verdict = world.judge.verdict()
+            logger.info("%s task %d: the judge's verdict %s", job.key, index, verdict.to_dict())
             row = record.to_dict()
             row.update(
                 worker=job.worker,
@@ -413,6 +459,7 @@ def _run_job(job: _Job, queue=None) -> int:
             completed += 1
             progress("done", record.frames)
     finally:
+        log.close()
         world.close()
         if memory is not None:
             memory.close()
@@ -430,8 +477,17 @@ def _recognition_outcome(
 
 
 def _job_entry(args) -> int:
+    """One job in a worker process, its numba kernels on one thread (the jobs share the CPUs).
+
+    Not by the ``NUMBA_NUM_THREADS`` variable: numba read it when this module
+    was imported, and a value changed after its threads started (kernels loaded
+    from the cache start them before any compilation rereads the variable) makes
+    the next compilation raise.
+    """
+    import numba
+
     job, queue = args
-    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    numba.set_num_threads(1)
     return _run_job(job, queue)
 
 
@@ -612,6 +668,7 @@ def run_experiment(
         models = {}
     results.update(
         wall_s=time.perf_counter() - t0,
+        resumed=bool(options.resume),
         cpu=machine(),
         seed=options.seed,
         protocol=options.protocol,

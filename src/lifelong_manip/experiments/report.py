@@ -285,13 +285,32 @@ def _chamfer(results: Mapping, models: Mapping[str, Mapping] | None) -> dict[str
     return out
 
 
+_PARENS = re.compile(r"\s*\([^()]*\)")
 _NUMBER = re.compile(r"(?<![\w.])[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?(?![\w])")
 
 
 def _reason_kinds(reason: str) -> list[str]:
-    """The parts of a reason (joined by ``"; "``) with their numbers replaced by ``#``."""
-    parts = [p.strip() for p in str(reason or "").split(";")]
-    return [_NUMBER.sub("#", p) for p in parts if p]
+    """The kinds of failure in a reason, for counting.
+
+    A reason is parts joined by ``"; "``; a part's details in parentheses (the
+    rejected candidates, which may hold ``"; "`` themselves) are dropped and its
+    numbers replaced by ``#``.
+    """
+    parts, depth, start, text = [], 0, 0, str(reason or "")
+    for i, ch in enumerate(text):
+        depth += (ch == "(") - (ch == ")")
+        if ch == ";" and depth <= 0:
+            parts.append(text[start:i])
+            start = i + 1
+    parts.append(text[start:])
+    kinds = []
+    for part in parts:
+        while _PARENS.search(part):
+            part = _PARENS.sub("", part)
+        kind = " ".join(_NUMBER.sub("#", part).split())
+        if kind and kind not in kinds:
+            kinds.append(kind)
+    return kinds
 
 
 def _top(counter: Counter, k: int = 3) -> str:
