@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -100,6 +101,40 @@ def test_records_with_a_line_cut_by_a_crash(tmp_path):
     with pytest.raises(ValueError, match="line 2"):
         read_records(path)
     assert read_records(tmp_path / "missing.jsonl") == []
+
+
+def test_jobs_cut_the_memoryless_systems_and_keep_the_proposed_whole(tmp_path):
+    from lifelong_manip.experiments.lifelong import _jobs
+
+    tasks = [{"i": i} for i in range(55)]
+    systems = ("proposed", "no_reuse", "baseline")
+    options = ExperimentOptions(out=tmp_path, memory=tmp_path / "m", systems=systems, workers=2)
+    jobs = _jobs(tasks, options, n_proc=2)
+    # The proposed robots come first, whole (their tasks share one memory, in order).
+    assert [(j.system, j.part) for j in jobs[:2]] == [("proposed", None)] * 2
+    assert [j.indices for j in jobs[:2]] == [list(range(0, 55, 2)), list(range(1, 55, 2))]
+    for system in ("no_reuse", "baseline"):
+        parts = [j for j in jobs if j.system == system]
+        assert len(parts) == 8 and all(len(j.indices) >= 3 for j in parts)
+        assert sorted(i for j in parts for i in j.indices) == list(range(55))
+        assert len({j.key for j in parts}) == 8 and {j.row for j in parts} == {system}
+    # The parts alternate between the systems, so both progress together.
+    assert [j.system for j in jobs[2:6]] == ["no_reuse", "baseline"] * 2
+    # One process: one job per system, in order.
+    single = _jobs(tasks, replace(options, workers=1), n_proc=1)
+    assert [(j.system, j.part, len(j.indices)) for j in single] == [(s, None, 55) for s in systems]
+
+
+def test_a_task_sees_the_same_noise_in_any_job():
+    from lifelong_manip.experiments.lifelong import _task_seeds
+
+    a = [g.random(3) for g in _task_seeds(0, "baseline", 7)]
+    b = [g.random(3) for g in _task_seeds(0, "baseline", 7)]
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a[0], a[1])  # the robot's and the pipeline's streams differ
+    other = [g.random(3) for g in _task_seeds(0, "baseline", 8)]
+    assert not np.allclose(a[0], other[0])
+    assert not np.allclose(a[0], _task_seeds(0, "no_reuse", 7)[0].random(3))
 
 
 def test_a_job_log_takes_info_and_the_console_keeps_its_level(tmp_path, caplog):

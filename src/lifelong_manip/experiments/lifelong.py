@@ -337,15 +337,65 @@ def _configs(system: str, options: ExperimentOptions, seed: int) -> PipelineConf
 
 @dataclass
 class _Job:
+    """Tasks of one system run in order in one process.
+
+    The proposed system's tasks share a memory and run in order in one job per
+    worker (robot); the others remember nothing between tasks, so their tasks
+    are cut into parts that the pool runs side by side (``part``).
+    """
+
     system: str
     worker: int
     indices: list[int]
     options: ExperimentOptions
     tasks: list[dict] = field(default_factory=list)
+    part: int | None = None
+
+    @property
+    def row(self) -> str:
+        """The progress line: one per robot of the proposed system, one per other system."""
+        return self.system if self.system != "proposed" else f"proposed/{self.worker}"
 
     @property
     def key(self) -> str:
-        return self.system if self.system != "proposed" else f"proposed/{self.worker}"
+        """Names the job (its log file)."""
+        return self.row if self.part is None else f"{self.system}/{self.part}"
+
+
+def _task_seeds(seed: int, system: str, index: int) -> tuple[np.random.Generator, ...]:
+    """The robot's and the pipeline's generators for one task.
+
+    Seeded by the run's seed, the system and the task's index alone, so that a
+    task sees the same noise however the tasks are split into jobs.
+    """
+    s = SYSTEMS.index(system)
+    return np.random.default_rng((seed, s, index, 0)), np.random.default_rng((seed, s, index, 1))
+
+
+def _jobs(tasks: Sequence[dict], options: ExperimentOptions, n_proc: int) -> list[_Job]:
+    """The run's jobs, the proposed system's first (they take longest and cannot be cut).
+
+    Each memory-less system's tasks are cut into parts of at least 3 tasks,
+    about 4 parts per process, taken in turn by system.
+    """
+    indices = list(range(len(tasks)))
+    jobs = []
+    parts = []
+    size = max(3, -(-len(indices) // (4 * max(n_proc, 1))))
+    for system in options.systems:
+        if system == "proposed":
+            for w in range(options.workers):
+                jobs.append(_Job(system, w, indices[w :: options.workers], options, list(tasks)))
+        elif n_proc == 1 or len(indices) <= size:
+            parts.append([_Job(system, 0, indices, options, list(tasks))])
+        else:
+            chunks = [indices[i : i + size] for i in range(0, len(indices), size)]
+            parts.append(
+                [_Job(system, 0, c, options, list(tasks), part=k) for k, c in enumerate(chunks)]
+            )
+    for k in range(max((len(p) for p in parts), default=0)):
+        jobs.extend(p[k] for p in parts if k < len(p))
+    return jobs
 
 
 _interrupted = False
@@ -376,21 +426,22 @@ def _run_job(job: _Job, queue=None) -> int:
     done = {
         r["task"]
         for r in read_records(records_path)
-        if r["system"] == job.system and r.get("worker", 0) == job.worker
+        if r["system"] == job.system
+        and (job.system != "proposed" or r.get("worker", 0) == job.worker)
     }
     todo = [i for i in job.indices if i not in done]
     if not todo:
         return 0
     seed = options.seed * 1000 + 17 * job.worker + SYSTEMS.index(job.system)
     world = SimWorld()
-    robot = SimRobot(world, np.random.default_rng(seed))
+    robot = SimRobot(world, np.random.default_rng(seed))  # reseeded for every task
     memory = None
     name = f"robot-{job.worker}"
     current = {"task": -1, "object": ""}
 
     def progress(stage: str, frames: int) -> None:
         if queue is not None:
-            queue.put((job.key, current["task"], current["object"], stage, frames))
+            queue.put((job.row, current["task"], current["object"], stage, frames))
 
     config = _configs(job.system, options, seed)
     if config.uses_memory:
@@ -408,6 +459,7 @@ def _run_job(job: _Job, queue=None) -> int:
             current.update(task=index, object=task.object_name)
             logger.info("%s task %d: %s", job.key, index, task.object_name)
             known = {v["object"] for v in _labels(options.memory).values()} if memory else set()
+            robot.rng, pipeline.rng = _task_seeds(options.seed, job.system, index)
             robot.reset()
             body = world.setup_task(task, asset)
             world.judge.start_task(body)
@@ -492,12 +544,14 @@ def _job_entry(args) -> int:
 
 
 class _Progress:
-    """One status line per job on stderr (task, stage, frames), redrawn in place."""
+    """One status part per robot or system on stderr (task, stage, frames), redrawn in place."""
 
     def __init__(self, jobs: Sequence[_Job], enabled: bool) -> None:
         self.enabled = enabled
-        self.state = {j.key: ("", -1, "", "waiting", 0) for j in jobs}
-        self.totals = {j.key: len(j.indices) for j in jobs}
+        self.state = {j.row: ("", -1, "", "waiting", 0) for j in jobs}
+        self.totals = Counter()
+        for j in jobs:
+            self.totals[j.row] += len(j.indices)
         self.done = Counter()
         self.tty = sys.stderr.isatty()
         self.last = 0.0
@@ -624,15 +678,9 @@ def run_experiment(
     _prepare_memory(options)
     _prebuild_roadmaps()
 
-    jobs: list[_Job] = []
-    indices = list(range(len(tasks)))
-    for system in options.systems:
-        if system == "proposed":
-            for w in range(options.workers):
-                jobs.append(_Job(system, w, indices[w :: options.workers], options, seq["tasks"]))
-        else:
-            jobs.append(_Job(system, 0, indices, options, seq["tasks"]))
-    n_proc = min(len(jobs), options.jobs or os.cpu_count() or 1)
+    n_proc = options.jobs or os.cpu_count() or 1
+    jobs = _jobs(seq["tasks"], options, n_proc)
+    n_proc = min(n_proc, len(jobs))
     bar = _Progress(jobs, options.progress)
     try:
         if n_proc == 1:
@@ -643,7 +691,7 @@ def run_experiment(
             with ctx.Manager() as manager:
                 queue = manager.Queue()
                 with ctx.Pool(n_proc) as pool:
-                    pending = pool.map_async(_job_entry, [(j, queue) for j in jobs])
+                    pending = pool.map_async(_job_entry, [(j, queue) for j in jobs], chunksize=1)
                     while not pending.ready():
                         _drain(queue, bar)
                         pending.wait(0.2)
