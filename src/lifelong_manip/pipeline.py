@@ -102,6 +102,13 @@ class PipelineConfig:
     refine : ICPConfig
         The point-to-plane ICP that refines an accepted registration on the
         object's observed points (a weak prior toward the particle filter's pose).
+    refine_tested_beyond : tuple of float
+        ``(metres, degrees)``: a refined pose farther than this from the
+        particle filter's must pass the filter's rejection tests, else the
+        filter's pose stands. The filter weighs poses by pixels within a
+        centimetre of the observed depth; a partial model of a bottle lying on
+        its side scores as well turned 20 degrees about its axis, which ICP's
+        millimetre fit corrects.
     refine_rejected : int
         When every hypothesis fails the rejection tests, this many of the best
         are refined and tested again (0: none); the first that passes is accepted.
@@ -164,7 +171,13 @@ class PipelineConfig:
     fps: float = DEFAULT_FPS
     tsdf: TSDFConfig = TSDFConfig()
     registration: ParticleFilterConfig = ParticleFilterConfig()
-    refine: ICPConfig = ICPConfig(prior_sigma_m=0.01, prior_sigma_rad=float(np.deg2rad(5.0)))
+    refine: ICPConfig = ICPConfig(
+        prior_sigma_m=0.01,
+        prior_sigma_rad=float(np.deg2rad(5.0)),
+        max_iterations=100,
+        max_correction_rad=float(np.deg2rad(30.0)),
+    )
+    refine_tested_beyond: tuple[float, float] = (0.01, 5.0)
     refine_rejected: int = 3
     tracker: TrackerConfig = TrackerConfig()
     planner: PlannerConfig = PlannerConfig(
@@ -660,9 +673,15 @@ class LifelongPipeline:
         pf = ParticleFilter(cfg.registration)
         result = pf.estimate(volume, frame, mask, table, self.rng)
         if result.accepted:
-            # Not tested again: a right partial model at a pose refined to the
-            # millimetre may see through a few per cent of its pixels at its edges.
+            # Not tested again when it stays near: a right partial model at a pose
+            # refined to the millimetre may see through a few per cent of its
+            # pixels at its edges. Farther, it must pass the tests.
             T_world_obj = self._refine(volume, frame, mask, result.T_world_obj)
+            if self._beyond(result.T_world_obj, T_world_obj) and (
+                self._passes(pf, volume, frame, mask, table, T_world_obj[None]) is None
+            ):
+                logger.info("registration refined far from the filter's pose fails the tests")
+                T_world_obj = result.T_world_obj
         else:
             # The particles land within a centimetre; a thin side seen through at
             # that offset can fail a right model. The best hypotheses, refined,
@@ -689,6 +708,13 @@ class LifelongPipeline:
         # the cell's boxes or outside the objects' area (only unseen voxels change).
         estimator.exclude_space(self._excluded_boxes())
         return estimator, ""
+
+    def _beyond(self, T_a: np.ndarray, T_b: np.ndarray) -> bool:
+        """Whether two poses differ by more than :attr:`PipelineConfig.refine_tested_beyond`."""
+        metres, degrees = self.config.refine_tested_beyond
+        dT = np.linalg.inv(T_a) @ T_b
+        turned = np.arccos(np.clip((np.trace(dT[:3, :3]) - 1.0) / 2.0, -1.0, 1.0))
+        return bool(np.linalg.norm(dT[:3, 3]) > metres or turned > np.deg2rad(degrees))
 
     @staticmethod
     def _passes(pf, volume, frame: RGBDFrame, mask, table, Ts_world_obj) -> int | None:

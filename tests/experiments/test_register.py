@@ -95,7 +95,7 @@ def test_a_right_model_off_by_a_centimetre_is_accepted_once_refined(view, monkey
     estimator, reason = pipe._register("obj-000001", frame, mask, table)
     assert estimator is not None, reason
     t_err, r_err = pose_errors(estimator.T_world_obj, model.T_world_obj)
-    assert t_err < 0.004 and r_err < np.deg2rad(3.0)
+    assert t_err < 0.004 and r_err < 3.0  # degrees
     # Without the second look, the same hypothesis is rejected with the filter's reason.
     pipe = _pipeline(model, monkeypatch, rejected, refine_rejected=0)
     estimator, reason = pipe._register("obj-000001", frame, mask, table)
@@ -105,3 +105,37 @@ def test_a_right_model_off_by_a_centimetre_is_accepted_once_refined(view, monkey
 def test_refine_rejected_must_not_be_negative():
     with pytest.raises(ValueError, match="refine_rejected >= 0, got -1"):
         PipelineConfig(refine_rejected=-1)
+
+
+def _turned(T_world_obj, degrees):
+    """``T_world_obj`` turned about the world's vertical through its origin."""
+    a = np.deg2rad(degrees)
+    R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    T = T_world_obj.copy()
+    T[:3, :3] = R @ T[:3, :3]
+    return T
+
+
+def test_a_refinement_far_from_the_filters_pose_must_pass_the_tests(view, monkeypatch):
+    frame, mask, table, model = view
+
+    def accepted(frame, truth):
+        return _result(frame, _turned(truth, 12.0), True)[1]
+
+    # ICP corrects the 12 degrees; the corrected pose passes the tests and stands.
+    pipe = _pipeline(model, monkeypatch, accepted)
+    estimator, reason = pipe._register("obj-000001", frame, mask, table)
+    assert estimator is not None, reason
+    t_err, r_err = pose_errors(estimator.T_world_obj, model.T_world_obj)
+    assert t_err < 0.004 and r_err < 1.0  # degrees
+    # A correction that fails the tests is refused: the filter's pose stands.
+    pipe = _pipeline(model, monkeypatch, accepted)
+    monkeypatch.setattr(LifelongPipeline, "_passes", staticmethod(lambda *a: None))
+    estimator, _ = pipe._register("obj-000001", frame, mask, table)
+    _, r_err = pose_errors(estimator.T_world_obj, model.T_world_obj)
+    assert r_err == pytest.approx(12.0, abs=1e-6)
+    # Within refine_tested_beyond the refined pose is taken untested, as before.
+    pipe = _pipeline(model, monkeypatch, accepted, refine_tested_beyond=(0.05, 20.0))
+    estimator, _ = pipe._register("obj-000001", frame, mask, table)
+    _, r_err = pose_errors(estimator.T_world_obj, model.T_world_obj)
+    assert r_err < 1.0
