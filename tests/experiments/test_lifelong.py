@@ -396,3 +396,51 @@ def test_an_interrupt_is_remembered_even_if_a_library_swallows_it(monkeypatch):
         lifelong.note_interrupt(signal.SIGINT, None)
     # Caught by someone inside a task: the sequence still stops before the next one.
     assert lifelong._interrupted
+
+
+def test_chamfer_takes_the_recorded_alignment_that_fits_best(tmp_path, monkeypatch):
+    """A last task that ended with the pose off must not misplace a good model."""
+    from lifelong_manip.experiments import lifelong
+    from lifelong_manip.perception import find_table, segment_object
+    from lifelong_manip.sim.tasks import Task
+    from lifelong_manip.sim.world import SimWorld
+    from lifelong_manip.tsdf import TSDFConfig, TSDFVolume
+
+    with SimWorld(with_robot=False) as world:
+        body = world.setup_task(Task(0, "cracker_box", 0, 0.5, (0.45, 0.02)))
+        T_true = world.judge.object_pose(body)
+        frame = world.capture(np.random.default_rng(0))
+    table = find_table(frame, np.random.default_rng(0))
+    mask = segment_object(frame, table, workspace=world.layout.workspace())
+    model = TSDFVolume.from_first_view(frame, mask, table, TSDFConfig(voxel_size=0.003))
+
+    class _Memory:
+        def __contains__(self, object_id):
+            return object_id == "obj-000001"
+
+        def info(self, object_id):
+            return {"task_count": 1}
+
+        def load_model(self, object_id):
+            return model
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(LifelongPipeline, "open_memory", staticmethod(lambda root: _Memory()))
+    good = np.linalg.inv(T_true) @ model.T_world_obj
+    off = good.copy()
+    off[:3, 3] += [0.10, -0.05, 0.08]  # the last task's estimate was 14 cm off
+    assets = {"cracker_box": load_objects(None)["cracker_box"]}
+
+    def figure(*poses):
+        root = tmp_path / f"mem{len(list(tmp_path.iterdir()))}"
+        root.mkdir()
+        for T in poses:
+            row = {"id": "obj-000001", "object": "cracker_box", "T_asset_model": T.tolist()}
+            lifelong._append_json(root / lifelong.LABELS_NAME, row)
+        return lifelong._chamfer(root, assets)[0]["cracker_box"]["one_sided"]
+
+    right, wrong = figure(good), figure(off)
+    assert wrong > right + 20.0  # mm: the misplaced model is far from the mesh
+    assert figure(good, off) == pytest.approx(right)

@@ -275,12 +275,20 @@ def read_records(path: Path) -> list[dict]:
 
 
 def _labels(memory_root: Path) -> dict[str, dict]:
-    """Memory id -> {"object", "T_asset_model"} (the object from the first line, the pose last)."""
+    """Memory id -> {"object", "T_asset_model", "poses"}.
+
+    The object is the first line's; ``T_asset_model`` the last recorded pose of
+    the model in the true mesh's frame, ``poses`` all of them (one per task
+    that ended with the object tracked), oldest first.
+    """
     out: dict[str, dict] = {}
     for row in read_records(memory_root / LABELS_NAME):
-        entry = out.setdefault(row["id"], {"object": row["object"], "T_asset_model": None})
+        entry = out.setdefault(
+            row["id"], {"object": row["object"], "T_asset_model": None, "poses": []}
+        )
         if row.get("T_asset_model") is not None:
             entry["T_asset_model"] = row["T_asset_model"]
+            entry["poses"].append(row["T_asset_model"])
     return out
 
 
@@ -806,9 +814,13 @@ def summarize(records: Sequence[dict], systems: Sequence[str] = SYSTEMS) -> dict
 def _chamfer(memory_root: Path, assets: Mapping[str, ObjectAsset]) -> tuple[dict, dict]:
     """Per object: Chamfer (mm) of its most complete remembered model against the true mesh.
 
-    The model is placed in the mesh's frame by the pose the evaluation recorded
-    (truth and estimate at the end of its last task), refined by ICP of its
-    surface points onto the mesh (alignment only: the figure is about shape).
+    The model is placed in the mesh's frame by each of the poses the evaluation
+    recorded (truth and estimate at the end of the last 10 tasks that updated
+    it) and refined by ICP of its surface points onto the mesh; the alignment
+    ICP fits best (the smallest mean distance of the model's points to the
+    mesh's) is taken. Alignment only: the figure is about shape, and a task
+    that ended with the object's pose estimate off (released outside the bin,
+    say) would otherwise misplace a good model.
     """
     import trimesh
 
@@ -818,7 +830,7 @@ def _chamfer(memory_root: Path, assets: Mapping[str, ObjectAsset]) -> tuple[dict
     try:
         by_object: dict[str, list[str]] = {}
         for object_id, label in labels.items():
-            if object_id in mem and label["T_asset_model"] is not None:
+            if object_id in mem and label["poses"]:
                 by_object.setdefault(label["object"], []).append(object_id)
         for name, ids in sorted(by_object.items()):
             if name not in assets:
@@ -830,12 +842,17 @@ def _chamfer(memory_root: Path, assets: Mapping[str, ObjectAsset]) -> tuple[dict
             rng = np.random.default_rng(0)
             if len(points) > 20000:
                 points = points[rng.choice(len(points), 20000, replace=False)]
-            T = np.asarray(labels[best]["T_asset_model"])
-            rec = points @ T[:3, :3].T + T[:3, 3]
             mesh = assets[name].mesh
             gt, _ = trimesh.sample.sample_surface(mesh, 20000, seed=0)
-            M, _, _ = trimesh.registration.icp(rec, gt, max_iterations=30, threshold=1e-6)
-            rec = rec @ M[:3, :3].T + M[:3, 3]
+            fits = []
+            for T in labels[best]["poses"][-10:]:
+                T = np.asarray(T)
+                rec = points @ T[:3, :3].T + T[:3, 3]
+                M, aligned, cost = trimesh.registration.icp(
+                    rec, gt, max_iterations=30, threshold=1e-6
+                )
+                fits.append((float(cost), rec @ M[:3, :3].T + M[:3, 3]))
+            rec = min(fits, key=lambda f: f[0])[1]
             one = 1000 * chamfer_one_sided(gt, rec)
             sym = 1000 * chamfer_symmetric(gt, rec)
             figures[name] = {"one_sided": float(one), "symmetric": float(sym), "memory_id": best}
