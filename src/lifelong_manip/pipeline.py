@@ -104,7 +104,8 @@ class PipelineConfig:
         object's observed points (a weak prior toward the particle filter's pose).
     refine_tested_beyond : tuple of float
         ``(metres, degrees)``: a refined pose farther than this from the
-        particle filter's must pass the filter's rejection tests, else the
+        particle filter's must pass the filter's rejection tests or score no
+        worse on them (explained and see-through pixels within 0.02), else the
         filter's pose stands. The filter weighs poses by pixels within a
         centimetre of the observed depth; a partial model of a bottle lying on
         its side scores as well turned 20 degrees about its axis, which ICP's
@@ -675,10 +676,11 @@ class LifelongPipeline:
         if result.accepted:
             # Not tested again when it stays near: a right partial model at a pose
             # refined to the millimetre may see through a few per cent of its
-            # pixels at its edges. Farther, it must pass the tests.
+            # pixels at its edges. Farther, it must pass the tests or score no
+            # worse on them than the filter's pose.
             T_world_obj = self._refine(volume, frame, mask, result.T_world_obj)
-            if self._beyond(result.T_world_obj, T_world_obj) and (
-                self._passes(pf, volume, frame, mask, table, T_world_obj[None]) is None
+            if self._beyond(result.T_world_obj, T_world_obj) and not self._no_worse(
+                pf, volume, frame, mask, table, result.T_world_obj, T_world_obj
             ):
                 logger.info("registration refined far from the filter's pose fails the tests")
                 T_world_obj = result.T_world_obj
@@ -715,6 +717,20 @@ class LifelongPipeline:
         dT = np.linalg.inv(T_a) @ T_b
         turned = np.arccos(np.clip((np.trace(dT[:3, :3]) - 1.0) / 2.0, -1.0, 1.0))
         return bool(np.linalg.norm(dT[:3, 3]) > metres or turned > np.deg2rad(degrees))
+
+    @staticmethod
+    def _no_worse(pf, volume, frame, mask, table, T_filter, T_refined, slack=0.02) -> bool:
+        """Whether a refined pose passes the rejection tests or scores no worse than the filter's.
+
+        No worse: it explains no less of the object's pixels and sees through
+        no more of them, each within ``slack``.
+        """
+        Ts = frame.camera.T_cam_world @ np.stack([T_filter, T_refined])
+        before, after = pf.check(volume, Ts, frame, mask, table)
+        return after.passed or (
+            after.explained >= before.explained - slack
+            and after.see_through <= before.see_through + slack
+        )
 
     @staticmethod
     def _passes(pf, volume, frame: RGBDFrame, mask, table, Ts_world_obj) -> int | None:

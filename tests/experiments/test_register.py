@@ -102,6 +102,14 @@ def test_a_right_model_off_by_a_centimetre_is_accepted_once_refined(view, monkey
     assert estimator is None and "failed the rejection tests" in reason
 
 
+def test_no_worse_compares_the_refined_pose_with_the_filters(view):
+    frame, mask, table, model = view
+    pf = ParticleFilter()
+    truth, off = model.T_world_obj, _turned(model.T_world_obj, 12.0)
+    assert LifelongPipeline._no_worse(pf, model, frame, mask, table, off, truth)
+    assert not LifelongPipeline._no_worse(pf, model, frame, mask, table, truth, off)
+
+
 def test_refine_rejected_must_not_be_negative():
     with pytest.raises(ValueError, match="refine_rejected >= 0, got -1"):
         PipelineConfig(refine_rejected=-1)
@@ -128,9 +136,10 @@ def test_a_refinement_far_from_the_filters_pose_must_pass_the_tests(view, monkey
     assert estimator is not None, reason
     t_err, r_err = pose_errors(estimator.T_world_obj, model.T_world_obj)
     assert t_err < 0.004 and r_err < 1.0  # degrees
-    # A correction that fails the tests is refused: the filter's pose stands.
+    # A correction that fails the tests and scores worse is refused: the filter's
+    # pose stands.
     pipe = _pipeline(model, monkeypatch, accepted)
-    monkeypatch.setattr(LifelongPipeline, "_passes", staticmethod(lambda *a: None))
+    monkeypatch.setattr(LifelongPipeline, "_no_worse", staticmethod(lambda *a: False))
     estimator, _ = pipe._register("obj-000001", frame, mask, table)
     _, r_err = pose_errors(estimator.T_world_obj, model.T_world_obj)
     assert r_err == pytest.approx(12.0, abs=1e-6)
