@@ -154,8 +154,8 @@ class PipelineConfig:
         object slipped at a handoff), the rest is planned again from the hand.
     grasp_retries : int
         A pick that leaves nothing in the tool (the fingers closed on nothing,
-        no seal) backs off and the task starts again from a new view, at most
-        this many times.
+        no seal) backs off and the task starts again from a new view (a new
+        registration, the failed grasps avoided), at most this many times.
     handoff_retries : int
         A handoff whose taker closes on nothing while the giver still holds the
         object: the taker backs off and the rest is planned again from the
@@ -196,7 +196,7 @@ class PipelineConfig:
     area_margin: float = 0.0
     replan_shift: float = 0.005
     replan_turn_deg: float = 3.0
-    grasp_retries: int = 1
+    grasp_retries: int = 2
     handoff_retries: int = 1
     put_down: bool = True
     seed: int = 0

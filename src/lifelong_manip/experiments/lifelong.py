@@ -498,8 +498,11 @@ def _run_job(job: _Job, queue=None) -> int:
                     and record.memory_author != name
                 )
                 if record.memory_id is not None:
+                    # Also when tracking was lost (most often after the release,
+                    # the object hidden in the bin): the Chamfer figure takes the
+                    # recorded pose that fits best, so a poor one costs nothing.
                     T_asset_model = None
-                    if record.T_world_obj_final is not None and not record.lost:
+                    if record.T_world_obj_final is not None:
                         T_true = world.judge.object_pose(body)
                         T_asset_model = (
                             np.linalg.inv(T_true) @ np.asarray(record.T_world_obj_final)
@@ -510,6 +513,7 @@ def _run_job(job: _Job, queue=None) -> int:
                             "id": record.memory_id,
                             "object": task.object_name,
                             "T_asset_model": T_asset_model,
+                            "lost": bool(record.lost),
                             "task": index,
                             "worker": job.worker,
                         },
