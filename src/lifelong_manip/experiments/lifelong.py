@@ -848,15 +848,18 @@ def _chamfer(memory_root: Path, assets: Mapping[str, ObjectAsset]) -> tuple[dict
                 points = points[rng.choice(len(points), 20000, replace=False)]
             mesh = assets[name].mesh
             gt, _ = trimesh.sample.sample_surface(mesh, 20000, seed=0)
+            # Aligned on a 4,000-point sample of the model (as good an alignment,
+            # a quarter of the time), applied to all of it.
+            sample = points[rng.choice(len(points), min(len(points), 4000), replace=False)]
             fits = []
             for T in labels[best]["poses"][-10:]:
                 T = np.asarray(T)
-                rec = points @ T[:3, :3].T + T[:3, 3]
-                M, aligned, cost = trimesh.registration.icp(
-                    rec, gt, max_iterations=30, threshold=1e-6
+                M, _, cost = trimesh.registration.icp(
+                    sample @ T[:3, :3].T + T[:3, 3], gt, max_iterations=30, threshold=1e-6
                 )
-                fits.append((float(cost), rec @ M[:3, :3].T + M[:3, 3]))
-            rec = min(fits, key=lambda f: f[0])[1]
+                fits.append((float(cost), M @ T))
+            M = min(fits, key=lambda f: f[0])[1]
+            rec = points @ M[:3, :3].T + M[:3, 3]
             one = 1000 * chamfer_one_sided(gt, rec)
             sym = 1000 * chamfer_symmetric(gt, rec)
             figures[name] = {"one_sided": float(one), "symmetric": float(sym), "memory_id": best}
