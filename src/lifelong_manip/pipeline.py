@@ -44,7 +44,7 @@ import numpy as np
 from .baseline.estimator import ObjectEstimator, OccupancyEstimator, TSDFEstimator
 from .geometry.frame import RGBDFrame
 from .geometry.icp import ICPConfig, icp_point_to_plane
-from .geometry.se3 import invert_transform
+from .geometry.se3 import invert_transform, rotation_angle
 from .memory import ObjectMemory
 from .perception import find_table, segment_object
 from .planning import (
@@ -714,9 +714,9 @@ class LifelongPipeline:
     def _beyond(self, T_a: np.ndarray, T_b: np.ndarray) -> bool:
         """Whether two poses differ by more than :attr:`PipelineConfig.refine_tested_beyond`."""
         metres, degrees = self.config.refine_tested_beyond
-        dT = np.linalg.inv(T_a) @ T_b
-        turned = np.arccos(np.clip((np.trace(dT[:3, :3]) - 1.0) / 2.0, -1.0, 1.0))
-        return bool(np.linalg.norm(dT[:3, 3]) > metres or turned > np.deg2rad(degrees))
+        moved = np.linalg.norm(T_b[:3, 3] - T_a[:3, 3])
+        turned = rotation_angle(T_a[:3, :3], T_b[:3, :3])
+        return bool(moved > metres or turned > np.deg2rad(degrees))
 
     @staticmethod
     def _no_worse(pf, volume, frame, mask, table, T_filter, T_refined, slack=0.02) -> bool:
