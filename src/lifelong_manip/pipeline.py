@@ -682,7 +682,10 @@ class LifelongPipeline:
             if self._beyond(result.T_world_obj, T_world_obj) and not self._no_worse(
                 pf, volume, frame, mask, table, result.T_world_obj, T_world_obj
             ):
-                logger.info("registration refined far from the filter's pose fails the tests")
+                logger.info(
+                    "registration refined far from the filter's pose fails the tests and "
+                    "scores worse on them: the filter's pose stands"
+                )
                 T_world_obj = result.T_world_obj
         else:
             # The particles land within a centimetre; a thin side seen through at
