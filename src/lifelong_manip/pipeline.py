@@ -277,6 +277,9 @@ class TaskRecord:
         was not the planned one, or a handoff missed).
     retries : int
         Missed picks after which the task started again from a new view.
+    distrusted : list of str
+        Stored models a missed pick was planned on: the task's later attempts
+        treat the object as new, and its model is stored as a new object.
     handoff_retries : int
         Missed handoffs after which the taker backed off.
     T_world_obj_final : list or None
@@ -315,6 +318,7 @@ class TaskRecord:
     lost: str = ""
     replanned: int = 0
     retries: int = 0
+    distrusted: list[str] = field(default_factory=list)
     handoff_retries: int = 0
     T_world_obj_final: list | None = None
     times: dict[str, float] = field(default_factory=dict)
@@ -402,6 +406,8 @@ class LifelongPipeline:
         )
         self._recognizer_args = {"delta": self.config.delta}
         self._failed_grasps: list[tuple[str, np.ndarray]] = []
+        # The stored model the current attempt runs on (None: a new model).
+        self._reused_id: str | None = None
         self._template = Recognizer(**self._recognizer_args) if self.config.uses_memory else None
 
     # ------------------------------------------------------------ memory
@@ -555,6 +561,8 @@ class LifelongPipeline:
             estimator.exclude_space(self._excluded_boxes())
             first = estimator.estimate()
         record.volume_first_m3 = record.volume_used_m3 = float(first.volume)
+        record.uncertainty_ratio = None
+        self._reused_id = None
 
         features: list[np.ndarray] = []
         recognizer = None
@@ -564,6 +572,9 @@ class LifelongPipeline:
                 recognizer = Recognizer.from_memory(self.memory, **self._recognizer_args)
                 features.append(self._features(recognizer, frame.rgb, mask, frame.depth, frame))
                 nearest = recognizer.nearest_objects(features[0], cfg.max_candidates)
+            # A pick planned on a stored model missed: the registration is suspect,
+            # so the retry plans as for a new object.
+            nearest = [(i, d) for i, d in nearest if str(i) not in record.distrusted]
             record.recognition_distance = float(nearest[0][1]) if nearest else None
             reused = self._register_candidates(
                 record, timer, nearest, recognizer.delta, frame, mask, table
@@ -571,6 +582,7 @@ class LifelongPipeline:
             if reused is not None:
                 estimator = reused
                 record.reused = True
+                self._reused_id = record.recognized_id
                 record.volume_used_m3 = float(estimator.estimate().volume)
                 record.uncertainty_ratio = record.volume_used_m3 / record.volume_first_m3
 
@@ -828,6 +840,8 @@ class LifelongPipeline:
             if not result.success:
                 if retry and isinstance(action, Pick) and holder[0] is None:
                     self._failed_grasps.append((action.tool, action.T_world_tool))
+                    if self._reused_id is not None:
+                        record.distrusted.append(self._reused_id)
                     self._back_off(action.arm, action.descend, action.approach, "pick")
                     raise _Retry(f"execution: {result.reason}")
                 if (
@@ -1055,7 +1069,11 @@ class LifelongPipeline:
         record.feature_views = 1 + in_hand
         new = np.concatenate(features).astype(np.float32)
         memory = self.memory
-        if record.reused and record.recognized_id is not None:
+        if (
+            record.reused
+            and record.recognized_id is not None
+            and record.recognized_id not in record.distrusted
+        ):
             try:
                 old = memory.load_features(record.recognized_id)
             except (KeyError, ValueError, OSError) as err:

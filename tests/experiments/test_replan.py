@@ -347,3 +347,60 @@ def test_a_missed_pick_is_retried_with_that_grasp_avoided():
     pipe._plan_and_execute(record, _Timer(record.times), _HeldEstimator(np.eye(4)), [], False)
     assert planner.avoided[0] == [] and len(planner.avoided[1]) == 1
     assert record.success
+
+
+def test_a_missed_pick_on_a_stored_model_distrusts_it_for_the_retries():
+    from lifelong_manip.pipeline import _Retry
+
+    for reused_id, expected in (("obj-000007", ["obj-000007"]), (None, [])):
+        robot, planner = _Arm(misses=1), _MissedPickPlanner()
+        pipe = LifelongPipeline(robot, PipelineConfig(system="no_reuse"), planner=planner)
+        record = TaskRecord(task=0, system="no_reuse")
+        pipe._failed_grasps, pipe._reused_id = [], reused_id
+        try:
+            pipe._plan_and_execute(
+                record, _Timer(record.times), _HeldEstimator(np.eye(4)), [], True
+            )
+        except _Retry:
+            pass
+        assert record.distrusted == expected
+
+
+def test_a_distrusted_model_is_not_updated_the_task_stores_a_new_object():
+    from lifelong_manip.baseline import TSDFEstimator
+    from lifelong_manip.tsdf import TSDFVolume
+
+    class _Memory:
+        def __init__(self):
+            self.calls = []
+
+        def load_features(self, object_id):
+            return np.zeros((4, 8), np.float32)
+
+        def update(self, object_id, volume, features, centers):
+            self.calls.append(("update", object_id))
+
+        def add(self, volume, features, centers, name):
+            self.calls.append(("add", name))
+            return "obj-000009"
+
+    for distrusted, expected in (
+        ([], ("update", "obj-000007")),
+        (["obj-000007"], ("add", "robot-0 task 0")),
+    ):
+        memory = _Memory()
+        pipe = LifelongPipeline(
+            _Robot(np.eye(4)), PipelineConfig(system="proposed"), memory=memory, planner=object()
+        )
+        estimator = TSDFEstimator(np.random.default_rng(0))
+        estimator.volume = TSDFVolume(np.zeros(3), (4, 4, 4))
+        pipe._centers = lambda features: features[:1]
+        record = TaskRecord(
+            task=0,
+            system="proposed",
+            reused=True,
+            recognized_id="obj-000007",
+            distrusted=distrusted,
+        )
+        pipe._remember(record, estimator, None, [np.ones((1, 8), np.float32)], [])
+        assert memory.calls == [expected]

@@ -42,6 +42,7 @@ class _Robot:
     def follow_path(self, arm, path, on_frame=None, fps=10.0, stop_at_contact=False):
         self.moves += 1
         self.calls.append(("guarded" if stop_at_contact else "move", np.asarray(path)[:, 0]))
+        self.framed = [*getattr(self, "framed", []), on_frame is not None]
         if self.moves == self.drop_on:
             self.held = False
         if stop_at_contact and self.contact_on is not None:
@@ -102,3 +103,11 @@ def test_the_last_step_of_a_descent_and_the_guard_are_one_guarded_motion():
         # Let go where the guarded motion ended, then the retreat.
         i = robot.calls.index("suction off")
         assert robot.calls[i - 1] is moves[2] and robot.calls[i + 1] is moves[3]
+
+
+def test_frames_are_captured_only_while_a_tool_holds_the_object():
+    robot = _Robot()
+    result = execute_plan(robot, _plan(), on_frame=lambda frame, state: True)
+    assert result.success
+    # approach, descent | lift, over the region, descent | retreat
+    assert robot.framed == [False, False, True, True, True, False]

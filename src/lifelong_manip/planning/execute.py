@@ -93,8 +93,10 @@ class _Runner:
         path = np.asarray(path, dtype=np.float64)
         if path.size == 0:
             return ""
+        # Frames are for the object in hand: with empty hands the camera is not read.
+        on_frame = self.on_frame if self.held else None
         result: MotionResult = self.robot.follow_path(
-            arm, path, self.on_frame, self.fps, stop_at_contact=stop_at_contact
+            arm, path, on_frame, self.fps, stop_at_contact=stop_at_contact
         )
         self.frames += result.frames
         dropped = sorted(a for a in self.held if result.holding.get(a) is False)
@@ -154,7 +156,9 @@ def execute_plan(
         Any back end of the robot interface.
     plan : TaskPlan
     on_frame : callable, optional
-        ``on_frame(frame, state)`` for every frame captured along the way.
+        ``on_frame(frame, state)`` for every frame captured along the way while
+        a tool holds the object (from its grasp to its release); with empty
+        hands no frame is captured.
     fps : float
         Frames per second of robot time.
     on_hold : callable, optional
