@@ -111,3 +111,9 @@ def test_frames_are_captured_only_while_a_tool_holds_the_object():
     assert result.success
     # approach, descent | lift, over the region, descent | retreat
     assert robot.framed == [False, False, True, True, True, False]
+    # A plan from the hand (the pick done by an earlier plan) starts held.
+    robot = _Robot()
+    robot.held = True
+    place = _plan().actions[1]
+    assert execute_plan(robot, TaskPlan(True, [place]), on_frame=lambda f, s: True).success
+    assert robot.framed == [True, True, False]

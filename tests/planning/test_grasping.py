@@ -9,7 +9,12 @@ import trimesh
 from lifelong_manip.geometry.se3 import rotation_about_axis
 from lifelong_manip.planning.estimate import ObjectEstimate, grid_subsample
 from lifelong_manip.planning.grasps import antipodal_grasps
-from lifelong_manip.planning.placement import axis_rotations, placements, tilted_placement
+from lifelong_manip.planning.placement import (
+    axis_rotations,
+    placements,
+    settles_inside,
+    tilted_placement,
+)
 from lifelong_manip.planning.suction import suction_points
 from lifelong_manip.robot import ParallelGripper, SceneLayout, TargetRegion
 
@@ -156,6 +161,35 @@ def test_a_tilted_placement_keeps_the_object_in_the_region_at_the_release_height
     assert tilted_placement(snug, region, flat, rotation_about_axis(np.eye(3)[2], 0.3)) is None
     with pytest.raises(ValueError, match=r"R_world must have shape \(3, 3\)"):
         tilted_placement(est, region, pl, np.eye(4))
+
+
+def test_a_turned_placement_tips_back_and_must_still_lie_inside():
+    region = TargetRegion.from_layout(SceneLayout())  # inner 0.27 x 0.24, B_place 0.262 x 0.232
+    x = region.T_world_region[:3, 0]
+
+    def turned(width, degrees):
+        est = _box((0.15, width, 0.03))
+        flat = next(
+            p
+            for p in placements(est, region)
+            if np.allclose(np.abs(p.R_region_box) @ est.box.extents, (0.15, width, 0.03))
+        )
+        assert settles_inside(est, region, flat)  # level: rests on a face
+        for sign in (1.0, -1.0):
+            pl = tilted_placement(
+                est, region, flat, rotation_about_axis(x, sign * np.deg2rad(degrees))
+            )
+            assert pl is not None
+            yield est, pl
+
+    # Turned 10 degrees about x, a 21.5 cm wide slab rests on its lower edge at
+    # y = -0.103 m and tips back about it to span [-0.103, 0.112]: inside B_place
+    # (half-width 0.116). Turned 30 degrees the edge is at -0.086 and the slab
+    # tips to 0.129, past it, though the turned slab itself fits.
+    assert all(settles_inside(est, region, pl) for est, pl in turned(0.215, 10.0))
+    assert not any(settles_inside(est, region, pl) for est, pl in turned(0.215, 30.0))
+    # Turned past the diagonal, its centre lies beyond the edge: it tips forward.
+    assert not any(settles_inside(est, region, pl) for est, pl in turned(0.05, 70.0))
 
 
 def _seen_cube(voxel_size, truncation_voxels, weight):

@@ -173,6 +173,11 @@ def execute_plan(
     if not plan.success:
         return ExecutionResult(False, f"no plan: {plan.reason}")
     run = _Runner(robot, on_frame, fps, on_hold)
+    first = plan.actions[0] if plan.actions else None
+    if isinstance(first, Handoff):
+        run.held.add(first.giver)  # a plan that starts from the hand
+    elif first is not None and not isinstance(first, Pick):
+        run.held.add(first.arm)
     done: list[str] = []
     try:
         for action in plan.actions:

@@ -24,7 +24,7 @@ from ..geometry.se3 import invert_transform
 from ..robot.region import TargetRegion
 from .estimate import ObjectEstimate
 
-__all__ = ["Placement", "axis_rotations", "placements", "tilted_placement"]
+__all__ = ["Placement", "axis_rotations", "placements", "settles_inside", "tilted_placement"]
 
 
 def axis_rotations() -> np.ndarray:
@@ -54,12 +54,17 @@ class Placement:
         Object pose at the placement (released ``drop`` above the floor).
     clearance : (3,) float64
         Room left along the region's axes (m).
+    turn : (3, 3) float64 or None
+        For a turned placement (:func:`tilted_placement`), the rotation in the
+        region frame that turned the level one about its box's centre; None
+        for a level placement.
     """
 
     index: int
     R_region_box: np.ndarray
     T_world_obj: np.ndarray
     clearance: np.ndarray
+    turn: np.ndarray | None = None
 
     def to_dict(self) -> dict:
         """JSON-friendly form."""
@@ -169,4 +174,52 @@ def tilted_placement(
         R @ placement.R_region_box,
         region.T_world_region @ T_region_obj,
         room,
+        turn=R,
     )
+
+
+def settles_inside(
+    estimate: ObjectEstimate, region: TargetRegion, placement: Placement, margin: float = 0.004
+) -> bool:
+    """Whether the object let go at ``placement`` comes to rest inside ``B_place``.
+
+    A level placement rests on a face of ``B_O``: True. A turned one
+    (:func:`tilted_placement`) is let go on an edge and tips: back to level,
+    about its lowest point, when its centre (``B_O``'s) lies on the level side
+    of that point, else forward onto another face. Back to level, the tipped
+    shell's bounds in x and y must stay inside ``B_place``; a forward tip is
+    not predicted and counts as not settling inside.
+
+    Parameters
+    ----------
+    estimate : ObjectEstimate
+    region : TargetRegion
+    placement : Placement
+        One of :func:`placements` or :func:`tilted_placement` for ``estimate``
+        (shifted or not).
+    margin : float
+        As in :func:`placements` (m).
+    """
+    R = placement.turn
+    if R is None:
+        return True
+    if len(estimate.shell) == 0:
+        return False
+    angle = float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+    if angle < 1e-6:
+        return True
+    axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    axis /= np.linalg.norm(axis)
+    T_region_obj = invert_transform(region.T_world_region) @ placement.T_world_obj
+    shell = estimate.shell @ T_region_obj[:3, :3].T + T_region_obj[:3, 3]
+    pivot = shell[np.argmin(shell[:, 2])]
+    centre = (T_region_obj @ estimate.box.T_world_box)[:3, 3]
+    # Gravity's torque about the pivot, along the turn's axis: tipping back
+    # (undoing the turn) turns the object by -angle about ``axis``.
+    torque = float(np.cross(centre - pivot, [0.0, 0.0, -1.0]) @ axis)
+    if torque >= 0.0:
+        return False
+    tipped = (shell - pivot) @ R + pivot  # R^T applied about the pivot
+    half = (np.asarray(region.inner_size[:2], dtype=np.float64) - 2 * margin) / 2
+    lo, hi = tipped[:, :2].min(axis=0), tipped[:, :2].max(axis=0)
+    return bool(np.all(lo >= -half) and np.all(hi <= half))

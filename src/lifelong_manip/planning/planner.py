@@ -51,7 +51,7 @@ from .collision import AttachedObject, CollisionModel
 from .estimate import ObjectEstimate, grid_subsample, placement_box
 from .grasps import GraspConfig, antipodal_grasps, gripper_boxes
 from .motion import MotionPlanner
-from .placement import Placement, placements, tilted_placement
+from .placement import Placement, placements, settles_inside, tilted_placement
 from .suction import SuctionConfig, suction_points
 
 __all__ = ["ManipulationPlanner", "PlannerConfig"]
@@ -189,7 +189,7 @@ def _diverse(poses: list[tuple[np.ndarray, np.ndarray]], n: int) -> list:
 def _raised(pl: Placement, dz: float) -> Placement:
     T = pl.T_world_obj.copy()
     T[2, 3] += dz
-    return Placement(pl.index, pl.R_region_box, T, pl.clearance)
+    return replace(pl, T_world_obj=T)
 
 
 def _translate(T: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -518,7 +518,12 @@ class ManipulationPlanner:
             axis = np.cross(T[:3, 2], -_Z)
             turned = tilted_placement(est, self.cell.region, pl, rotation_about_axis(axis, lean))
             if turned is not None:
-                level.extend(self._variants(arm, T_obj_tool, turned))
+                # Let go on an edge, it tips: only where it then still lies inside.
+                level.extend(
+                    v
+                    for v in self._variants(arm, T_obj_tool, turned)
+                    if settles_inside(est, self.cell.region, v)
+                )
         return out + level
 
     def _variants(self, arm: str, T_obj_tool: np.ndarray, pl: Placement) -> list[Placement]:
@@ -547,7 +552,7 @@ class ManipulationPlanner:
             T = pl.T_world_obj.copy()
             T[:3, 3] += R[:, :2] @ d
             room = pl.clearance - 2 * np.abs(np.append(d, 0.0))
-            out.append(Placement(pl.index, pl.R_region_box, T, room))
+            out.append(replace(pl, T_world_obj=T, clearance=room))
         return out
 
     def _path(self, arm, q_a, q_b, **kw) -> np.ndarray | None:
