@@ -302,6 +302,9 @@ def test_the_repeated_object_is_recognised_and_registered(run_dir):
     for row in rows.values():
         assert {"system", "task", "object", "success", "actions", "reason"} <= set(row)
         assert row["object"] == "mustard_bottle"
+        if "place" in row["actions"]:
+            # Tracked and fused in hand from the pick to the release.
+            assert row["tracked_frames"] > 0 and row["tracked_frames"] == row["frames"]
     assert rows[("baseline", 1)]["recognition"] is None
 
 

@@ -163,6 +163,26 @@ def test_a_tilted_placement_keeps_the_object_in_the_region_at_the_release_height
         tilted_placement(est, region, pl, np.eye(4))
 
 
+def test_a_box_too_long_for_the_region_lies_along_its_diagonal():
+    region = TargetRegion.from_layout(SceneLayout())  # B_place 0.262 x 0.232 x 0.17
+    long = _box((0.275, 0.06, 0.05))
+    assert placements(long, region, yaws=()) == []
+    turned = placements(long, region)
+    assert turned
+    corners = trimesh.creation.box(long.box.extents).vertices
+    half = (np.asarray(region.inner_size) - [0.008, 0.008, 0.0]) / 2
+    for pl in turned:
+        R = pl.R_region_box
+        assert np.isclose(R[2, 2] ** 2 + R[2, 0] ** 2 + R[2, 1] ** 2, 1.0)
+        assert not np.allclose(np.abs(R).max(axis=1), 1.0)  # turned about the vertical
+        T = np.linalg.inv(region.T_world_region) @ pl.T_world_obj @ long.box.T_world_box
+        inside = corners @ T[:3, :3].T + T[:3, 3]
+        assert np.all(np.abs(inside[:, :2]) <= half[:2] + 1e-9)
+        assert np.all(pl.clearance >= 0)
+    # Too long for the diagonal too.
+    assert placements(_box((0.32, 0.10, 0.10)), region) == []
+
+
 def test_a_turned_placement_tips_back_and_must_still_lie_inside():
     region = TargetRegion.from_layout(SceneLayout())  # inner 0.27 x 0.24, B_place 0.262 x 0.232
     x = region.T_world_region[:3, 0]

@@ -222,6 +222,10 @@ def test_the_guarded_descent_reaches_past_the_floor_from_the_seen_bottom(planner
 
     from lifelong_manip.planning.placement import placements
 
+    # Depths the fingers (4 cm up the box's sides) allow before they meet the floor.
+    monkeypatch.setattr(
+        planner, "config", replace(planner.config, guard_past=0.02, guard_depth=0.05)
+    )
     est = ObjectEstimate.from_mesh(trimesh.creation.box((0.08, 0.06, 0.08)), np.eye(4))
     arm = planner.gripper_arm
     T_obj_tool = np.eye(4)
@@ -267,6 +271,11 @@ def test_the_guarded_descent_reaches_past_the_floor_from_the_seen_bottom(planner
     assert depth_of(planner._guard(partial, arm, T_obj_tool, q_release)) == pytest.approx(
         want, abs=1e-3
     )
+    # Deeper than the fingers allow: it stops before the arm would meet the floor.
+    monkeypatch.setattr(planner, "config", replace(cfg, guard_past=0.08, guard_depth=0.12))
+    deep = planner._guard(est, arm, T_obj_tool, q_release)
+    assert 0 < depth_of(deep) < gap + 0.08
+    assert all(planner.fine.segment_free(arm, a, b) for a, b in zip(deep[:-1], deep[1:]))
     monkeypatch.setattr(planner, "config", replace(cfg, guard_depth=0.0))
     assert planner._guard(partial, arm, T_obj_tool, q_release).shape == (0, 7)
 

@@ -9,6 +9,9 @@ rotated box fits inside ``B_place``. ``B_place`` keeps its margin from the
 walls, not from the floor the object rests on nor from the open top.
 Vertically the box rests on the region's floor, released ``drop`` above it
 (the centre of ``B_place`` in x and y).
+Ours: when none of the 24 fits, each of them turned about the vertical
+(``yaws``, both ways), so that a long object may lie along the region's
+diagonal: kept when the turned box's footprint fits.
 Whether a grasp and an arm can put it there is the planner's question
 (:mod:`lifelong_manip.planning.planner`).
 """
@@ -47,7 +50,7 @@ class Placement:
     Attributes
     ----------
     index : int
-        Which of the 24 rotations.
+        Which of the 24 rotations (before a turn about the vertical, if any).
     R_region_box : (3, 3) float64
         The box's axes in the region frame.
     T_world_obj : (4, 4) float64
@@ -76,7 +79,11 @@ class Placement:
 
 
 def placements(
-    estimate: ObjectEstimate, region: TargetRegion, margin: float = 0.004, drop: float = 0.006
+    estimate: ObjectEstimate,
+    region: TargetRegion,
+    margin: float = 0.004,
+    drop: float = 0.006,
+    yaws: tuple[float, ...] = (10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0),
 ) -> list[Placement]:
     """The orientations of ``B_O`` that fit in ``B_place``, most room first.
 
@@ -91,24 +98,38 @@ def placements(
         only has to end.
     drop : float
         Height above the floor the object is released at (m).
+    yaws : tuple of float
+        Turns about the region's vertical (degrees, each taken both ways) tried
+        when none of the 24 orientations fits; empty for none.
     """
     inner = np.asarray(region.inner_size, dtype=np.float64) - np.array([2, 2, 0]) * margin
     if np.any(inner <= 0):
         return []
     T_obj_box = estimate.box.T_world_box
     extents = estimate.box.extents
-    out = []
-    for k, R in enumerate(axis_rotations()):
-        size = np.abs(R) @ extents
-        room = inner - size
-        if np.any(room < 0):
-            continue
-        T_region_box = np.eye(4)
-        T_region_box[:3, :3] = R
-        T_region_box[2, 3] = -region.inner_size[2] / 2 + size[2] / 2 + drop
-        T_world_box = region.T_world_region @ T_region_box
-        T_world_obj = T_world_box @ invert_transform(T_obj_box)
-        out.append(Placement(k, R, T_world_obj, room))
+
+    def fitting(turn: float) -> list[Placement]:
+        c, s_ = np.cos(turn), np.sin(turn)
+        R_turn = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+        fits = []
+        for k, R_axes in enumerate(axis_rotations()):
+            R = R_turn @ R_axes
+            size = np.abs(R) @ extents  # the box's bounds in the region frame
+            room = inner - size
+            if np.any(room < 0):
+                continue
+            T_region_box = np.eye(4)
+            T_region_box[:3, :3] = R
+            T_region_box[2, 3] = -region.inner_size[2] / 2 + size[2] / 2 + drop
+            T_world_box = region.T_world_region @ T_region_box
+            T_world_obj = T_world_box @ invert_transform(T_obj_box)
+            fits.append(Placement(k, R, T_world_obj, room))
+        return fits
+
+    out = fitting(0.0)
+    if not out:
+        for y in yaws:
+            out += fitting(np.deg2rad(y)) + fitting(-np.deg2rad(y))
     out.sort(key=lambda pl: -float(np.min(pl.clearance[:2])))
     return out
 

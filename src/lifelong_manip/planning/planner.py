@@ -147,8 +147,8 @@ class PlannerConfig:
     below_from: float = 0.25
     release_rises: tuple[float, ...] = (0.005, 0.01, 0.015, 0.02)
     max_release_height: float = 0.022
-    guard_past: float = 0.02
-    guard_depth: float = 0.05
+    guard_past: float = 0.04
+    guard_depth: float = 0.08
 
 
 @dataclass
@@ -184,6 +184,13 @@ def _diverse(poses: list[tuple[np.ndarray, np.ndarray]], n: int) -> list:
         if len(taken) >= n:
             break
     return (taken + later)[:n]
+
+
+def _sizes(est: ObjectEstimate, region) -> str:
+    """B_O's extents against the region's inner size, in cm, for a reason that no placement fits."""
+    box = " x ".join(f"{100 * e:.1f}" for e in sorted(est.box.extents, reverse=True))
+    inner = " x ".join(f"{100 * e:.1f}" for e in region.inner_size)
+    return f"B_O {box} cm, the region {inner} cm"
 
 
 def _raised(pl: Placement, dz: float) -> Placement:
@@ -812,7 +819,9 @@ class ManipulationPlanner:
         fits = placements(est, self.cell.region)
         if not fits:
             return TaskPlan(
-                False, reason="no placement fits the object's estimate after active perception"
+                False,
+                reason="no placement fits the object's estimate after active perception "
+                f"({_sizes(est, self.cell.region)})",
             )
         # Joint positions read after a motion may lie a hair outside the limits.
         lower, upper = self.model.joint_limits(arm)
