@@ -14,6 +14,7 @@ from lifelong_manip.planning.placement import (
     placements,
     settles_inside,
     tilted_placement,
+    tipped_footprint,
 )
 from lifelong_manip.planning.suction import suction_points
 from lifelong_manip.robot import ParallelGripper, SceneLayout, TargetRegion
@@ -207,6 +208,12 @@ def test_a_turned_placement_tips_back_and_must_still_lie_inside():
     # (half-width 0.116). Turned 30 degrees the edge is at -0.086 and the slab
     # tips to 0.129, past it, though the turned slab itself fits.
     assert all(settles_inside(est, region, pl) for est, pl in turned(0.215, 10.0))
+    for est, pl in turned(0.215, 10.0):
+        (x0, y0), (x1, y1) = tipped_footprint(est, region, pl)
+        assert (x0, x1) == pytest.approx((-0.075, 0.075), abs=1e-6)
+        assert sorted([abs(y0), abs(y1)]) == pytest.approx([0.1033, 0.1117], abs=5e-4)
+        # 2 cm from the walls is asked for and not kept.
+        assert not settles_inside(est, region, pl, margin=0.02)
     assert not any(settles_inside(est, region, pl) for est, pl in turned(0.215, 30.0))
     # Turned past the diagonal, its centre lies beyond the edge: it tips forward.
     assert not any(settles_inside(est, region, pl) for est, pl in turned(0.05, 70.0))

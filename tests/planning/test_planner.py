@@ -275,7 +275,9 @@ def test_the_guarded_descent_reaches_past_the_floor_from_the_seen_bottom(planner
     monkeypatch.setattr(planner, "config", replace(cfg, guard_past=0.08, guard_depth=0.12))
     deep = planner._guard(est, arm, T_obj_tool, q_release)
     assert 0 < depth_of(deep) < gap + 0.08
-    assert all(planner.fine.segment_free(arm, a, b) for a, b in zip(deep[:-1], deep[1:]))
+    assert all(
+        planner.fine.segment_free(arm, a, b) for a, b in zip(deep[:-1], deep[1:], strict=True)
+    )
     monkeypatch.setattr(planner, "config", replace(cfg, guard_depth=0.0))
     assert planner._guard(partial, arm, T_obj_tool, q_release).shape == (0, 7)
 

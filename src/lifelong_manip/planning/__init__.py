@@ -16,7 +16,14 @@ from .execute import ExecutionResult, HoldCallback, execute_plan, let_go
 from .grasps import GraspConfig, ParallelGrasp, antipodal_grasps, gripper_boxes
 from .lazy_astar import lazy_astar
 from .motion import MotionPlan, MotionPlanner
-from .placement import Placement, axis_rotations, placements, settles_inside, tilted_placement
+from .placement import (
+    Placement,
+    axis_rotations,
+    placements,
+    settles_inside,
+    tilted_placement,
+    tipped_footprint,
+)
 from .planner import ManipulationPlanner, PlannerConfig
 from .roadmap import Roadmap, RoadmapConfig, load_or_build
 from .suction import SuctionConfig, SuctionPoint, suction_points
@@ -57,4 +64,5 @@ __all__ = [
     "suction_points",
     "settles_inside",
     "tilted_placement",
+    "tipped_footprint",
 ]

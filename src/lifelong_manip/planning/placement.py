@@ -27,7 +27,14 @@ from ..geometry.se3 import invert_transform
 from ..robot.region import TargetRegion
 from .estimate import ObjectEstimate
 
-__all__ = ["Placement", "axis_rotations", "placements", "settles_inside", "tilted_placement"]
+__all__ = [
+    "Placement",
+    "axis_rotations",
+    "placements",
+    "settles_inside",
+    "tilted_placement",
+    "tipped_footprint",
+]
 
 
 def axis_rotations() -> np.ndarray:
@@ -199,17 +206,16 @@ def tilted_placement(
     )
 
 
-def settles_inside(
-    estimate: ObjectEstimate, region: TargetRegion, placement: Placement, margin: float = 0.004
-) -> bool:
-    """Whether the object let go at ``placement`` comes to rest inside ``B_place``.
+def tipped_footprint(
+    estimate: ObjectEstimate, region: TargetRegion, placement: Placement
+) -> np.ndarray | None:
+    """Where the object let go at ``placement`` comes to rest: its bounds in x and y.
 
-    A level placement rests on a face of ``B_O``: True. A turned one
-    (:func:`tilted_placement`) is let go on an edge and tips: back to level,
-    about its lowest point, when its centre (``B_O``'s) lies on the level side
-    of that point, else forward onto another face. Back to level, the tipped
-    shell's bounds in x and y must stay inside ``B_place``; a forward tip is
-    not predicted and counts as not settling inside.
+    A level placement rests on a face of ``B_O`` where it is let go. A turned
+    one (:func:`tilted_placement`) is let go on an edge and tips: back to
+    level, about its lowest point, when its centre (``B_O``'s) lies on the
+    level side of that point, else forward onto another face, which is not
+    predicted.
 
     Parameters
     ----------
@@ -218,29 +224,50 @@ def settles_inside(
     placement : Placement
         One of :func:`placements` or :func:`tilted_placement` for ``estimate``
         (shifted or not).
-    margin : float
-        As in :func:`placements` (m).
+
+    Returns
+    -------
+    (2, 2) float64 or None
+        ``[[x_min, y_min], [x_max, y_max]]`` of Ô's shell at rest, in the region
+        frame (m); None when it tips forward or Ô has no shell.
     """
-    R = placement.turn
-    if R is None:
-        return True
     if len(estimate.shell) == 0:
-        return False
-    angle = float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
-    if angle < 1e-6:
-        return True
-    axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    axis /= np.linalg.norm(axis)
+        return None
     T_region_obj = invert_transform(region.T_world_region) @ placement.T_world_obj
     shell = estimate.shell @ T_region_obj[:3, :3].T + T_region_obj[:3, 3]
-    pivot = shell[np.argmin(shell[:, 2])]
-    centre = (T_region_obj @ estimate.box.T_world_box)[:3, 3]
-    # Gravity's torque about the pivot, along the turn's axis: tipping back
-    # (undoing the turn) turns the object by -angle about ``axis``.
-    torque = float(np.cross(centre - pivot, [0.0, 0.0, -1.0]) @ axis)
-    if torque >= 0.0:
+    R = placement.turn
+    angle = 0.0 if R is None else float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+    if angle > 1e-6:
+        axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+        axis /= np.linalg.norm(axis)
+        pivot = shell[np.argmin(shell[:, 2])]
+        centre = (T_region_obj @ estimate.box.T_world_box)[:3, 3]
+        # Gravity's torque about the pivot, along the turn's axis: tipping back
+        # (undoing the turn) turns the object by -angle about ``axis``.
+        if float(np.cross(centre - pivot, [0.0, 0.0, -1.0]) @ axis) >= 0.0:
+            return None
+        shell = (shell - pivot) @ R + pivot  # R^T applied about the pivot
+    return np.stack([shell[:, :2].min(axis=0), shell[:, :2].max(axis=0)])
+
+
+def settles_inside(
+    estimate: ObjectEstimate, region: TargetRegion, placement: Placement, margin: float = 0.004
+) -> bool:
+    """Whether the object let go at ``placement`` comes to rest inside ``B_place``.
+
+    Its :func:`tipped_footprint` must keep ``margin`` from the region's walls;
+    a forward tip counts as not settling inside.
+
+    Parameters
+    ----------
+    estimate : ObjectEstimate
+    region : TargetRegion
+    placement : Placement
+    margin : float
+        Room kept to the walls (m).
+    """
+    footprint = tipped_footprint(estimate, region, placement)
+    if footprint is None:
         return False
-    tipped = (shell - pivot) @ R + pivot  # R^T applied about the pivot
     half = (np.asarray(region.inner_size[:2], dtype=np.float64) - 2 * margin) / 2
-    lo, hi = tipped[:, :2].min(axis=0), tipped[:, :2].max(axis=0)
-    return bool(np.all(lo >= -half) and np.all(hi <= half))
+    return bool(np.all(footprint[0] >= -half) and np.all(footprint[1] <= half))

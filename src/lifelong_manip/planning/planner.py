@@ -51,7 +51,7 @@ from .collision import AttachedObject, CollisionModel
 from .estimate import ObjectEstimate, grid_subsample, placement_box
 from .grasps import GraspConfig, antipodal_grasps, gripper_boxes
 from .motion import MotionPlanner
-from .placement import Placement, placements, settles_inside, tilted_placement
+from .placement import Placement, placements, settles_inside, tilted_placement, tipped_footprint
 from .suction import SuctionConfig, suction_points
 
 __all__ = ["ManipulationPlanner", "PlannerConfig"]
@@ -118,6 +118,10 @@ class PlannerConfig:
         A rise is not taken where it would put the lowest point of Ô's shell more
         than this above the region's floor at the release (m): the object falls
         the rest, and the shell may reach below the object (its unseen bottom).
+    tip_margin : float
+        Room to the walls that a turned placement's object, tipped back level
+        after the release, keeps for the placement to be tried first (m): a
+        bottle rolls on a little.
     guard_past, guard_depth : float
         After the descent, a guarded motion goes on straight down until the
         object meets the floor (the robot stops it there): as far as the higher of
@@ -147,6 +151,7 @@ class PlannerConfig:
     below_from: float = 0.25
     release_rises: tuple[float, ...] = (0.005, 0.01, 0.015, 0.02)
     max_release_height: float = 0.022
+    tip_margin: float = 0.02
     guard_past: float = 0.04
     guard_depth: float = 0.08
 
@@ -507,7 +512,10 @@ class ManipulationPlanner:
 
         Then, for a tool that would lean at a placement (a side grasp of an object
         laid down), the placement turned so that the tool points straight down,
-        centred and shifted: a leaning hand deep in the bin meets its walls.
+        shifted so that the object tips back level in the middle, centred and
+        shifted: a leaning hand deep in the bin meets its walls. The turned ones
+        whose object, tipped back level, keeps ``tip_margin`` to the walls come
+        first, then those where it lies inside at all, then the rest.
         """
         tool = self.model.specs[arm].tool
         out = list(fits)
@@ -524,13 +532,32 @@ class ManipulationPlanner:
                 continue
             axis = np.cross(T[:3, 2], -_Z)
             turned = tilted_placement(est, self.cell.region, pl, rotation_about_axis(axis, lean))
-            if turned is not None:
-                # Let go on an edge, it tips: only where it then still lies inside.
-                level.extend(
-                    v
-                    for v in self._variants(arm, T_obj_tool, turned)
-                    if settles_inside(est, self.cell.region, v)
+            if turned is None:
+                continue
+            # Let go on an edge, it tips: first shifted so that it comes to rest
+            # in the middle.
+            variants = self._variants(arm, T_obj_tool, turned)
+            footprint = tipped_footprint(est, self.cell.region, turned)
+            if footprint is not None:
+                d = np.clip(
+                    -footprint.mean(axis=0), -turned.clearance[:2] / 2, turned.clearance[:2] / 2
                 )
+                if np.linalg.norm(d) > 1e-3:
+                    T = turned.T_world_obj.copy()
+                    T[:3, 3] += self.cell.region.T_world_region[:3, :2] @ d
+                    room = turned.clearance - 2 * np.abs(np.append(d, 0.0))
+                    variants.insert(0, replace(turned, T_world_obj=T, clearance=room))
+            level.extend(variants)
+        # Those whose object comes to rest tip_margin from the walls first, then
+        # those it comes to rest inside at all, then the rest.
+        region, margin = self.cell.region, self.config.tip_margin
+
+        def rank(v: Placement) -> int:
+            if settles_inside(est, region, v, margin):
+                return 0
+            return 1 if settles_inside(est, region, v) else 2
+
+        level.sort(key=rank)
         return out + level
 
     def _variants(self, arm: str, T_obj_tool: np.ndarray, pl: Placement) -> list[Placement]:
