@@ -278,8 +278,9 @@ class TaskRecord:
     retries : int
         Missed picks after which the task started again from a new view.
     distrusted : list of str
-        Stored models a missed pick was planned on: the task's later attempts
-        treat the object as new, and its model is stored as a new object.
+        Stored models a missed pick was planned on (at the registered pose, not
+        after a put-down): the task's later attempts treat the object as new,
+        and its model is stored as a new object.
     handoff_retries : int
         Missed handoffs after which the taker backed off.
     T_world_obj_final : list or None
@@ -406,8 +407,10 @@ class LifelongPipeline:
         )
         self._recognizer_args = {"delta": self.config.delta}
         self._failed_grasps: list[tuple[str, np.ndarray]] = []
-        # The stored model the current attempt runs on (None: a new model).
+        # The stored model the current attempt runs on (None: a new model), and
+        # whether the object was put down and relocated in this attempt.
         self._reused_id: str | None = None
+        self._relocated = False
         self._template = Recognizer(**self._recognizer_args) if self.config.uses_memory else None
 
     # ------------------------------------------------------------ memory
@@ -525,6 +528,7 @@ class LifelongPipeline:
         Point-to-plane ICP of the view's object points to Ô's seen surface, from
         ``est.T_world_obj``; that pose stands when the fit fails.
         """
+        self._relocated = True
         frame, mask, _, _ = self._perceive(timer)
         with timer("perception"):
             result = icp_point_to_plane(
@@ -562,7 +566,7 @@ class LifelongPipeline:
             first = estimator.estimate()
         record.volume_first_m3 = record.volume_used_m3 = float(first.volume)
         record.uncertainty_ratio = None
-        self._reused_id = None
+        self._reused_id, self._relocated = None, False
 
         features: list[np.ndarray] = []
         recognizer = None
@@ -840,7 +844,9 @@ class LifelongPipeline:
             if not result.success:
                 if retry and isinstance(action, Pick) and holder[0] is None:
                     self._failed_grasps.append((action.tool, action.T_world_tool))
-                    if self._reused_id is not None:
+                    if self._reused_id is not None and not self._relocated:
+                        # Planned on the registered pose itself (not on a pose
+                        # guessed after a put-down): the registration is suspect.
                         record.distrusted.append(self._reused_id)
                     self._back_off(action.arm, action.descend, action.approach, "pick")
                     raise _Retry(f"execution: {result.reason}")

@@ -352,11 +352,12 @@ def test_a_missed_pick_is_retried_with_that_grasp_avoided():
 def test_a_missed_pick_on_a_stored_model_distrusts_it_for_the_retries():
     from lifelong_manip.pipeline import _Retry
 
-    for reused_id, expected in (("obj-000007", ["obj-000007"]), (None, [])):
+    cases = (("obj-000007", False, ["obj-000007"]), (None, False, []), ("obj-000007", True, []))
+    for reused_id, relocated, expected in cases:
         robot, planner = _Arm(misses=1), _MissedPickPlanner()
         pipe = LifelongPipeline(robot, PipelineConfig(system="no_reuse"), planner=planner)
         record = TaskRecord(task=0, system="no_reuse")
-        pipe._failed_grasps, pipe._reused_id = [], reused_id
+        pipe._failed_grasps, pipe._reused_id, pipe._relocated = [], reused_id, relocated
         try:
             pipe._plan_and_execute(
                 record, _Timer(record.times), _HeldEstimator(np.eye(4)), [], True
