@@ -19,6 +19,7 @@ from .motion import MotionPlan, MotionPlanner
 from .placement import (
     Placement,
     axis_rotations,
+    footprint_inside,
     placements,
     settles_inside,
     tilted_placement,
@@ -59,6 +60,7 @@ __all__ = [
     "grid_subsample",
     "gripper_boxes",
     "lazy_astar",
+    "footprint_inside",
     "load_or_build",
     "placements",
     "suction_points",

@@ -23,18 +23,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry.se3 import invert_transform
+from ..geometry.se3 import invert_transform, so3_log
 from ..robot.region import TargetRegion
 from .estimate import ObjectEstimate
 
 __all__ = [
+    "PLACE_MARGIN",
     "Placement",
     "axis_rotations",
+    "footprint_inside",
     "placements",
     "settles_inside",
     "tilted_placement",
     "tipped_footprint",
 ]
+
+#: Room ``B_place`` keeps to the region's walls (m).
+PLACE_MARGIN = 0.004
 
 
 def axis_rotations() -> np.ndarray:
@@ -88,7 +93,7 @@ class Placement:
 def placements(
     estimate: ObjectEstimate,
     region: TargetRegion,
-    margin: float = 0.004,
+    margin: float = PLACE_MARGIN,
     drop: float = 0.006,
     yaws: tuple[float, ...] = (10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0),
 ) -> list[Placement]:
@@ -146,7 +151,7 @@ def tilted_placement(
     region: TargetRegion,
     placement: Placement,
     R_world: np.ndarray,  # noqa: N803 (robotics frame notation)
-    margin: float = 0.004,
+    margin: float = PLACE_MARGIN,
 ) -> Placement | None:
     """``placement`` turned by ``R_world`` about its box's centre, if it still fits.
 
@@ -236,10 +241,10 @@ def tipped_footprint(
     T_region_obj = invert_transform(region.T_world_region) @ placement.T_world_obj
     shell = estimate.shell @ T_region_obj[:3, :3].T + T_region_obj[:3, 3]
     R = placement.turn
-    angle = 0.0 if R is None else float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+    rotvec = np.zeros(3) if R is None else so3_log(R)
+    angle = float(np.linalg.norm(rotvec))
     if angle > 1e-6:
-        axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-        axis /= np.linalg.norm(axis)
+        axis = rotvec / angle
         pivot = shell[np.argmin(shell[:, 2])]
         centre = (T_region_obj @ estimate.box.T_world_box)[:3, 3]
         # Gravity's torque about the pivot, along the turn's axis: tipping back
@@ -251,7 +256,10 @@ def tipped_footprint(
 
 
 def settles_inside(
-    estimate: ObjectEstimate, region: TargetRegion, placement: Placement, margin: float = 0.004
+    estimate: ObjectEstimate,
+    region: TargetRegion,
+    placement: Placement,
+    margin: float = PLACE_MARGIN,
 ) -> bool:
     """Whether the object let go at ``placement`` comes to rest inside ``B_place``.
 
@@ -266,7 +274,11 @@ def settles_inside(
     margin : float
         Room kept to the walls (m).
     """
-    footprint = tipped_footprint(estimate, region, placement)
+    return footprint_inside(tipped_footprint(estimate, region, placement), region, margin)
+
+
+def footprint_inside(footprint: np.ndarray | None, region: TargetRegion, margin: float) -> bool:
+    """Whether a :func:`tipped_footprint` keeps ``margin`` (m) to the walls (None: no)."""
     if footprint is None:
         return False
     half = (np.asarray(region.inner_size[:2], dtype=np.float64) - 2 * margin) / 2

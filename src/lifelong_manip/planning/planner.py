@@ -51,7 +51,14 @@ from .collision import AttachedObject, CollisionModel
 from .estimate import ObjectEstimate, grid_subsample, placement_box
 from .grasps import GraspConfig, antipodal_grasps, gripper_boxes
 from .motion import MotionPlanner
-from .placement import Placement, placements, settles_inside, tilted_placement, tipped_footprint
+from .placement import (
+    PLACE_MARGIN,
+    Placement,
+    footprint_inside,
+    placements,
+    tilted_placement,
+    tipped_footprint,
+)
 from .suction import SuctionConfig, suction_points
 
 __all__ = ["ManipulationPlanner", "PlannerConfig"]
@@ -196,6 +203,14 @@ def _sizes(est: ObjectEstimate, region) -> str:
     box = " x ".join(f"{100 * e:.1f}" for e in sorted(est.box.extents, reverse=True))
     inner = " x ".join(f"{100 * e:.1f}" for e in region.inner_size)
     return f"B_O {box} cm, the region {inner} cm"
+
+
+def _shifted(pl: Placement, d: np.ndarray, region) -> Placement:
+    """``pl`` moved by ``d (2,)`` along the region's x and y (m), its room cut to match."""
+    T = pl.T_world_obj.copy()
+    T[:3, 3] += region.T_world_region[:3, :2] @ d
+    room = pl.clearance - 2 * np.abs(np.append(d, 0.0))
+    return replace(pl, T_world_obj=T, clearance=room)
 
 
 def _raised(pl: Placement, dz: float) -> Placement:
@@ -543,19 +558,17 @@ class ManipulationPlanner:
                     -footprint.mean(axis=0), -turned.clearance[:2] / 2, turned.clearance[:2] / 2
                 )
                 if np.linalg.norm(d) > 1e-3:
-                    T = turned.T_world_obj.copy()
-                    T[:3, 3] += self.cell.region.T_world_region[:3, :2] @ d
-                    room = turned.clearance - 2 * np.abs(np.append(d, 0.0))
-                    variants.insert(0, replace(turned, T_world_obj=T, clearance=room))
+                    variants.insert(0, _shifted(turned, d, self.cell.region))
             level.extend(variants)
         # Those whose object comes to rest tip_margin from the walls first, then
         # those it comes to rest inside at all, then the rest.
         region, margin = self.cell.region, self.config.tip_margin
 
         def rank(v: Placement) -> int:
-            if settles_inside(est, region, v, margin):
+            footprint = tipped_footprint(est, region, v)
+            if footprint_inside(footprint, region, margin):
                 return 0
-            return 1 if settles_inside(est, region, v) else 2
+            return 1 if footprint_inside(footprint, region, PLACE_MARGIN) else 2
 
         level.sort(key=rank)
         return out + level
@@ -583,10 +596,7 @@ class ManipulationPlanner:
             if np.linalg.norm(d) < 0.01 or any(np.linalg.norm(d - e) < 0.01 for e in shifts):
                 continue
             shifts.append(d)
-            T = pl.T_world_obj.copy()
-            T[:3, 3] += R[:, :2] @ d
-            room = pl.clearance - 2 * np.abs(np.append(d, 0.0))
-            out.append(replace(pl, T_world_obj=T, clearance=room))
+            out.append(_shifted(pl, d, self.cell.region))
         return out
 
     def _path(self, arm, q_a, q_b, **kw) -> np.ndarray | None:
