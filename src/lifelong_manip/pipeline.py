@@ -145,6 +145,12 @@ class PipelineConfig:
     mask_dilate_px : int
         The robot's pixel mask of an in-hand frame is grown by this many pixels:
         a tool's rim fused as the object's would make it look taller.
+    cell_margin : float or None
+        Pixels of an in-hand frame whose points lie within this (m) of the
+        static cell (the table, the bin; :meth:`StaticCell.pixel_mask`) are not
+        the held object's: the table around the object's bottom as it is lifted,
+        fused as the object's, would stretch its bottom face out by centimetres.
+        ``None``: none excluded.
     area_margin : float
         The first view's unseen space is cut at the objects' area of the layout
         grown by this much (m), and at the static cell's boxes.
@@ -193,6 +199,7 @@ class PipelineConfig:
     feature_views: int = 8
     max_occlusion: float = 0.15
     mask_dilate_px: int = 5
+    cell_margin: float | None = 0.006
     area_margin: float = 0.0
     replan_shift: float = 0.005
     replan_turn_deg: float = 3.0
@@ -812,8 +819,11 @@ class LifelongPipeline:
             robot_mask = model.pixel_mask(
                 frame.camera, state, frame.depth, dilate_px=cfg.mask_dilate_px
             )
+            static = None
+            if cfg.cell_margin is not None:
+                static = robot.cell.pixel_mask(frame.camera, frame.depth, cfg.cell_margin)
             ee = model.tool_pose(arm, state.joints[arm])
-            result = estimator.update(frame, ee, robot_mask)
+            result = estimator.update(frame, ee, robot_mask, static)
             record.tracked_frames += 1
             if not result.ok:
                 record.track_failures += 1
@@ -821,7 +831,7 @@ class LifelongPipeline:
                 # The pose follows the hand from here on; nothing more is fused.
                 lost[0] = lost[0] or result.reason or "tracking lost the object"
             elif result.ok and cfg.uses_memory:
-                self._keep_view(frame, estimator, robot_mask, views)
+                self._keep_view(frame, estimator, robot_mask, views, static)
             record.times["tracking"] = record.times.get("tracking", 0.0) + (
                 time.perf_counter() - t0
             )
@@ -1037,8 +1047,12 @@ class LifelongPipeline:
         except ValueError as err:
             raise _Failure(f"recognition: {err}") from None
 
-    def _keep_view(self, frame: RGBDFrame, estimator, robot_mask, views) -> None:
-        """Keep an in-hand view (crop and scale) for the task's features if little is occluded."""
+    def _keep_view(self, frame: RGBDFrame, estimator, robot_mask, views, static=None) -> None:
+        """Keep an in-hand view (crop and scale) for the task's features if little is occluded.
+
+        ``robot_mask`` and ``static`` (or None) are ``(H, W) bool``: the robot's
+        pixels (which occlude) and the static cell's (which are not the object).
+        """
         if not isinstance(estimator, TSDFEstimator) or estimator.volume is None:
             return
         camera = frame.camera
@@ -1046,6 +1060,8 @@ class LifelongPipeline:
         box = pixels_in_volume(
             depth, camera, camera.T_cam_world @ estimator.T_world_obj, estimator.volume
         )
+        if static is not None:
+            box &= ~static
         n_box = int(np.count_nonzero(box))
         if n_box < MIN_OBJECT_PIXELS:
             return

@@ -39,3 +39,28 @@ def test_no_boxes_and_bad_shapes():
         grid_cells_in_boxes(np.ones((3, 3)), np.zeros(3), 0.1, np.eye(4), [])
     with pytest.raises(ValueError, match="T_world_grid"):
         grid_cells_in_boxes(cand, np.zeros(3), 0.1, np.eye(3), [(np.eye(4), np.ones(3))])
+
+
+def test_depth_pixels_match_a_direct_test_of_their_points():
+    from lifelong_manip.geometry.camera import CameraModel
+    from lifelong_manip.geometry.grid_boxes import depth_pixels_in_boxes
+    from lifelong_manip.geometry.se3 import look_at
+
+    rng = np.random.default_rng(1)
+    T_cam = look_at(np.array([0.0, -0.6, 0.5]), np.zeros(3), np.array([0.0, 0.0, 1.0]))
+    camera = CameraModel.from_intrinsics(70.0, 70.0, 40.0, 30.0, 80, 60, T_cam)
+    depth = rng.uniform(0.5, 1.2, camera.shape)
+    depth[rng.random(camera.shape) < 0.1] = 0.0
+    depth[0, :5] = np.nan
+    boxes = [(make_transform(random_rotation(rng), rng.uniform(-0.1, 0.1, 3)), np.full(3, 0.12))]
+    got = depth_pixels_in_boxes(depth, camera.K, camera.T_world_cam, boxes)
+    valid = np.nan_to_num(depth) > 0
+    world = camera.depth_to_points(np.nan_to_num(depth), valid, frame="world")
+    local = (world - boxes[0][0][:3, 3]) @ boxes[0][0][:3, :3]
+    want = np.zeros(camera.shape, bool)
+    want[valid] = np.all(np.abs(local) <= boxes[0][1], axis=1)
+    assert want.any() and not want.all()
+    np.testing.assert_array_equal(got, want)
+    assert not depth_pixels_in_boxes(depth, camera.K, camera.T_world_cam, []).any()
+    with pytest.raises(ValueError, match=r"\(H, W\)"):
+        depth_pixels_in_boxes(depth[None], camera.K, camera.T_world_cam, boxes)

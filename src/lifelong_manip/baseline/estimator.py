@@ -106,9 +106,18 @@ class ObjectEstimator(Protocol):
         """
 
     def update(
-        self, frame: RGBDFrame, T_world_ee: np.ndarray, robot_mask: np.ndarray | None = None
+        self,
+        frame: RGBDFrame,
+        T_world_ee: np.ndarray,
+        robot_mask: np.ndarray | None = None,
+        static_mask: np.ndarray | None = None,
     ) -> UpdateResult:
-        """Track and fuse one in-hand frame; ``robot_mask (H, W) bool`` the robot's pixels."""
+        """Track and fuse one in-hand frame.
+
+        ``robot_mask (H, W) bool``: the robot's pixels (they neither match, fuse
+        nor carve); ``static_mask (H, W) bool``: pixels of the static cell (the
+        table, the bin), which are not the object's but still carve free space.
+        """
 
     def reset(self, T_world_obj: np.ndarray) -> None:
         """Put the object at a new pose ``(4, 4)`` (it was let go), not held, not lost."""
@@ -226,7 +235,11 @@ class OccupancyEstimator:
         return bool(self._lost)
 
     def update(
-        self, frame: RGBDFrame, T_world_ee: np.ndarray, robot_mask: np.ndarray | None = None
+        self,
+        frame: RGBDFrame,
+        T_world_ee: np.ndarray,
+        robot_mask: np.ndarray | None = None,
+        static_mask: np.ndarray | None = None,
     ) -> UpdateResult:
         """ICP the frame's object points against the grid from the hand's prediction, then fuse.
 
@@ -237,6 +250,9 @@ class OccupancyEstimator:
             End-effector pose at this frame (forward kinematics).
         robot_mask : (H, W) bool, optional
             The robot's pixels; they neither match nor fuse.
+        static_mask : (H, W) bool, optional
+            The static cell's pixels (:meth:`StaticCell.pixel_mask`): they do not
+            match and are not marked as the object, but carve free space.
 
         Returns
         -------
@@ -258,6 +274,7 @@ class OccupancyEstimator:
         cfg = self.config
         ee = _check_pose(T_world_ee, "T_world_ee")
         robot_mask = _check_mask(robot_mask, frame.depth.shape, "robot_mask")
+        static_mask = _check_mask(static_mask, frame.depth.shape, "static_mask")
         prev = ee if self._ee is None else self._ee
         self._ee = ee
         predicted = ee @ invert_transform(prev) @ self.T_world_obj
@@ -297,6 +314,8 @@ class OccupancyEstimator:
         if robot_mask is not None:
             depth = np.where(robot_mask, np.float32(0.0), depth)
         obj_mask = self._pixels_in_grid(depth, camera, predicted)
+        if static_mask is not None:
+            obj_mask &= ~static_mask
         source, normals = depth_points_and_normals(depth, camera, obj_mask)
         R = camera.T_world_cam[:3, :3]
         result = icp_point_to_plane(
@@ -314,6 +333,8 @@ class OccupancyEstimator:
         self.T_world_obj = result.T_world_obj
         self._failed = 0
         mask = self._pixels_in_grid(depth, camera, self.T_world_obj, not_free=True)
+        if static_mask is not None:
+            mask &= ~static_mask
         grid.integrate(depth, camera, camera.T_cam_world @ self.T_world_obj, mask=mask)
         return UpdateResult(
             True, "", self.T_world_obj.copy(), time.perf_counter() - t0, result.fitness
@@ -448,10 +469,15 @@ class TSDFEstimator:
         self._changed = True
 
     def update(
-        self, frame: RGBDFrame, T_world_ee: np.ndarray, robot_mask: np.ndarray | None = None
+        self,
+        frame: RGBDFrame,
+        T_world_ee: np.ndarray,
+        robot_mask: np.ndarray | None = None,
+        static_mask: np.ndarray | None = None,
     ) -> UpdateResult:
         """One :meth:`lifelong_manip.pose.Tracker.step` (tracking and fusion).
 
+        ``robot_mask`` is the step's ``exclude``, ``static_mask`` its ``not_object``.
         Raises ``RuntimeError`` before :meth:`initialize`, ``ValueError`` on wrong shapes.
         """
         from ..pose.tracker import Tracker
@@ -461,11 +487,12 @@ class TSDFEstimator:
             raise RuntimeError("update() before initialize()")
         ee = _check_pose(T_world_ee, "T_world_ee")
         robot_mask = _check_mask(robot_mask, frame.depth.shape, "robot_mask")
+        static_mask = _check_mask(static_mask, frame.depth.shape, "static_mask")
         prev = ee if self._ee is None else self._ee
         self._ee = ee
         if self.tracker is None:
             self.tracker = Tracker(self.volume, self.T_world_obj, self.rng, self.tracker_config)
-        r = self.tracker.step(frame, prev, ee, exclude=robot_mask)
+        r = self.tracker.step(frame, prev, ee, exclude=robot_mask, not_object=static_mask)
         self.T_world_obj = r.T_world_obj
         self._changed = True
         ok = not r.lost and r.support >= self.tracker.config.min_support

@@ -259,6 +259,7 @@ class Tracker:
         T_world_ee_prev: np.ndarray,
         T_world_ee: np.ndarray,
         exclude: np.ndarray | None = None,
+        not_object: np.ndarray | None = None,
     ) -> TrackResult:
         """Track one frame and fuse it into the model.
 
@@ -269,7 +270,12 @@ class Tracker:
             End-effector poses at the previous and this frame (forward kinematics
             of the joint states).
         exclude : (H, W) bool, optional
-            The robot's pixels (arm and gripper, from its own model).
+            The robot's pixels (arm and gripper, from its own model): not scored,
+            not fused, and they carve nothing (the arm may hide the object).
+        not_object : (H, W) bool, optional
+            Pixels known not to be the object (the static cell's, e.g. the table
+            under an object being lifted): scored and carving free space like any
+            other, but neither fused as the object's surface nor matched by the ICP.
 
         Returns
         -------
@@ -282,7 +288,7 @@ class Tracker:
         Raises
         ------
         ValueError
-            If ``exclude`` has the wrong shape.
+            If ``exclude`` or ``not_object`` has the wrong shape.
         """
         t0 = time.perf_counter()
         cfg = self.config
@@ -309,12 +315,8 @@ class Tracker:
         uv, z = camera.project(self._model.points @ T_cam_pred[:3, :3].T + T_cam_pred[:3, 3])
         seen = (z > 0) & (uv[:, 0] > -0.5) & (uv[:, 0] < camera.width - 0.5)
         seen &= (uv[:, 1] > -0.5) & (uv[:, 1] < camera.height - 0.5)
-        if exclude is not None:
-            exclude = np.asarray(exclude, dtype=bool)
-            if exclude.shape != frame.depth.shape:
-                raise ValueError(
-                    f"exclude must have shape {frame.depth.shape}, got {exclude.shape}"
-                )
+        exclude = _check_pixels(exclude, frame.depth.shape, "exclude")
+        not_object = _check_pixels(not_object, frame.depth.shape, "not_object")
         if self._lost or seen.mean() < 0.5:
             # Lost before, or most of the model leaves the view: follow the hand only.
             self._lost = self._lost or "the object left the camera's view"
@@ -365,7 +367,7 @@ class Tracker:
         refined = False
         if good and cfg.refine is not None:
             before = self.T_world_obj
-            refined = self._refine(frame, exclude)
+            refined = self._refine(frame, exclude, not_object)
             if refined and margin is not None and supports_at(self.T_world_obj)[1] < fit:
                 self.T_world_obj, refined = before, False
         self.particles[0] = self.T_world_obj
@@ -377,7 +379,7 @@ class Tracker:
             )
             logger.info("tracking lost: %s", self._lost)
         if cfg.integrate and good:
-            self._integrate(frame, exclude)
+            self._integrate(frame, exclude, not_object)
             self._frames += 1
             if self._frames % cfg.refresh_every == 0:
                 self._model = SplatModel.from_volume(self.volume)
@@ -394,13 +396,15 @@ class Tracker:
             refined,
         )
 
-    def _refine(self, frame: RGBDFrame, exclude: np.ndarray | None) -> bool:
+    def _refine(self, frame: RGBDFrame, exclude, not_object) -> bool:
         """Refine ``T_world_obj`` by ICP of the frame's object points; True if it did."""
         camera = frame.camera
         depth = np.ascontiguousarray(frame.depth, dtype=np.float32)
         if exclude is not None:
             depth = np.where(exclude, np.float32(0.0), depth)
         mask = pixels_in_volume(depth, camera, camera.T_cam_world @ self.T_world_obj, self.volume)
+        if not_object is not None:
+            mask &= ~not_object
         if len(self._model.points) == 0 or not mask.any():
             return False
         points, normals = depth_points_and_normals(depth, camera, mask)
@@ -421,8 +425,11 @@ class Tracker:
         self.T_world_obj = result.T_world_obj
         return True
 
-    def _integrate(self, frame: RGBDFrame, exclude: np.ndarray | None) -> None:
-        """Fuse the frame at the tracked pose (object pixels: :func:`pixels_in_volume`)."""
+    def _integrate(self, frame: RGBDFrame, exclude, not_object) -> None:
+        """Fuse the frame at the tracked pose (object pixels: :func:`pixels_in_volume`).
+
+        ``exclude`` pixels neither fuse nor carve; ``not_object`` pixels only carve.
+        """
         camera = frame.camera
         T_cam_obj = camera.T_cam_world @ self.T_world_obj
         depth = np.ascontiguousarray(frame.depth, dtype=np.float32)
@@ -430,7 +437,19 @@ class Tracker:
         if exclude is not None:
             depth = np.where(exclude, 0.0, depth).astype(np.float32)
             mask &= ~exclude
+        if not_object is not None:
+            mask &= ~not_object
         self.volume.integrate(depth, camera, T_cam_obj, mask=mask, rgb=frame.rgb, skip_carved=True)
+
+
+def _check_pixels(mask, shape, name: str) -> np.ndarray | None:
+    """``mask`` as an ``(H, W) bool`` array of the frame's ``shape`` (None stays None)."""
+    if mask is None:
+        return None
+    mask = np.asarray(mask, dtype=bool)
+    if mask.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {mask.shape}")
+    return mask
 
 
 def _supports(model, T_cam_obj, camera, roi, observed, thresholds) -> tuple[float, ...]:

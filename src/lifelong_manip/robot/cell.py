@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry.camera import CameraModel
+from ..geometry.grid_boxes import depth_pixels_in_boxes
 from .camera import default_camera
 from .layout import SceneLayout
 from .region import TargetRegion
@@ -129,6 +131,33 @@ class StaticCell:
                 )
             )
         return cls(L, region, tuple(boxes))
+
+    def pixel_mask(
+        self, camera: CameraModel, depth: np.ndarray, margin: float = 0.006
+    ) -> np.ndarray:
+        """Which pixels see the static cell: ``(H, W) bool``.
+
+        A valid pixel whose point (world frame) lies in one of :attr:`boxes`
+        grown by ``margin`` (m) shows the table, the bin or another static part,
+        not a held object: depth noise and calibration error are what the margin
+        covers.
+
+        Parameters
+        ----------
+        camera : CameraModel
+            The camera that took ``depth`` (intrinsics and pose).
+        depth : (H, W) float
+            Metres; 0 or NaN is invalid (never in the mask).
+        margin : float
+            Metres, >= 0.
+        """
+        if margin < 0:
+            raise ValueError(f"margin must be >= 0, got {margin}")
+        depth = np.asarray(depth)
+        if depth.shape != camera.shape:
+            raise ValueError(f"depth must have shape {camera.shape}, got {depth.shape}")
+        boxes = [(b.T_world_box, b.half_extents + margin) for b in self.boxes]
+        return depth_pixels_in_boxes(depth, camera.K, camera.T_world_cam, boxes)
 
     def body_names(self) -> tuple[str, ...]:
         """The static bodies, in order of first appearance (``"table"``, ..., ``"bin"``)."""
