@@ -81,6 +81,9 @@ def test_summarize_counts_what_the_records_say():
         _row("baseline", 0, active_perception=True),
         _row("baseline", 1, success=False),
     ]
+    settled = {"contacts": [{"a": "bin wall", "b": "object", "settling": True}]}
+    rows[0]["judge"] = settled
+    rows[2]["judge"] = settled  # a failed task is not counted
     out = summarize(rows, ("proposed", "baseline"))
     p, b = out["proposed"], out["baseline"]
     assert (p["tasks"], p["success"], p["handoff"], p["active_perception"]) == (4, 3, 1, 0)
@@ -91,6 +94,7 @@ def test_summarize_counts_what_the_records_say():
     assert p["uncertainty_ratio_min"] == pytest.approx(0.5)
     assert (b["tasks"], b["success"], b["active_perception"]) == (2, 1, 1)
     assert "recognition" not in b
+    assert (p["settled_against_wall"], b["settled_against_wall"]) == (1, 0)
 
 
 def test_records_with_a_line_cut_by_a_crash(tmp_path):

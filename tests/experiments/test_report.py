@@ -378,3 +378,18 @@ def test_models_edge_cases_and_no_global_matplotlib_state(tmp_path):
     assert "| a/b | 1.0 | 1.5 | met |" in paths["summary"].read_text()
     assert matplotlib.get_backend() == backend
     assert dict(matplotlib.rcParams) == rc
+
+
+def test_objects_settled_against_a_wall_are_listed_not_failed(tmp_path):
+    rng = np.random.default_rng(3)
+    records, counts = make_records(rng)
+    ok = next(r for r in records if r["system"] == "proposed" and r["success"])
+    ok["judge"] = {
+        "contacts": [
+            {"time": 9.5, "a": "bin wall", "b": "object", "depth": 1e-4, "settling": True}
+        ]
+    }
+    paths = write_report(tmp_path, make_results(records, counts), records, make_models(rng))
+    summary = paths["summary"].read_text()
+    line = next(x for x in summary.splitlines() if "came to rest touching a bin wall" in x)
+    assert f"proposed: {ok['task']}" in line and "baseline: none" in line

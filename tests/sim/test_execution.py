@@ -249,3 +249,32 @@ def test_a_guarded_motion_into_the_table_stops_blocked_and_soon(world, robot):
     assert not result.success and not result.contact
     assert "blocked" in result.reason
     assert result.max_error < 0.1  # stopped at once, not after 0.2 rad of push
+
+
+def test_a_released_object_settling_against_a_bin_wall_is_reported_not_failed(world, robot):
+    from lifelong_manip.sim.objects import builtin_object
+
+    world.clear_objects()
+    asset = builtin_object("sugar_box")
+    region = world.region
+    # On its long side (0.09 m tall, 0.045 m across y), 1 cm from the bin's +y wall,
+    # leaning 35 degrees towards it (past its tipping angle): let go, no tool near, it
+    # falls against the wall.
+    T = asset.resting_pose(4, 0.0, np.zeros(2), 0.0)
+    lean = rotation_about_axis(np.array([1.0, 0.0, 0.0]), -0.61)
+    T[:3, :] = np.hstack([lean, np.zeros((3, 1))]) @ T
+    wall_y = region.T_world_region[1, 3] + region.inner_size[1] / 2
+    verts = asset.mesh.vertices @ T[:3, :3].T
+    T[:3, 3] = [
+        region.T_world_region[0, 3],
+        wall_y - 0.01 - verts[:, 1].max(),
+        region.floor_z + 0.002 - verts[:, 2].min(),
+    ]
+    body = world.add_object(asset, T)
+    world.judge.start_task(body)
+    world.settle()
+    verdict = world.judge.verdict()
+    settled = [e for e in verdict.contacts if e.settling]
+    assert settled and {settled[0].a, settled[0].b} == {"bin wall", "object"}, verdict.contacts
+    assert verdict.success, verdict.reason
+    assert "settled against" in settled[0].describe()

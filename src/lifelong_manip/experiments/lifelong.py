@@ -775,7 +775,10 @@ def summarize(records: Sequence[dict], systems: Sequence[str] = SYSTEMS) -> dict
     """Counts per system and the proposed system's recognition figures.
 
     Each system's entry: ``tasks``, ``success``, ``handoff``, ``active_perception``
-    (counts). The proposed system's also: ``uncertainty_ratio_mean`` and ``_min``
+    (counts), ``settled_against_wall`` (successful tasks whose released object
+    came to rest touching a bin wall, with no tool on it: see
+    :mod:`lifelong_manip.sim.judge`). The proposed system's also:
+    ``uncertainty_ratio_mean`` and ``_min``
     (over the tasks that registered a stored model; None if none did),
     ``recognition`` (``tp``, ``fn``, ``fp``, ``tn``), ``rejected``
     (``total``, ``false_recognitions``), ``fp_executed`` (false recognitions
@@ -789,6 +792,11 @@ def summarize(records: Sequence[dict], systems: Sequence[str] = SYSTEMS) -> dict
             "success": sum(bool(r["success"]) for r in rows),
             "handoff": sum(bool(r["handoff"]) for r in rows),
             "active_perception": sum(bool(r["active_perception"]) for r in rows),
+            "settled_against_wall": sum(
+                bool(r["success"])
+                and any(c.get("settling") for c in (r.get("judge") or {}).get("contacts", []))
+                for r in rows
+            ),
         }
         if system == "proposed":
             ratios = [

@@ -811,6 +811,26 @@ def _failure_blocks(by_system, systems) -> list[_Block]:
         )
     else:
         blocks.append(_Block("p", "No task failed."))
+    settled = {
+        s: [
+            str(r["task"])
+            for r in by_system.get(s, [])
+            if r.get("success")
+            and any(c.get("settling") for c in (r.get("judge") or {}).get("contacts", []))
+        ]
+        for s in systems
+    }
+    if any(settled.values()):
+        blocks.append(
+            _Block(
+                "p",
+                "Successful tasks whose released object came to rest touching a bin wall, "
+                "with no tool on it (the judge reports it and does not fail the task; the "
+                "same contact while a tool holds or touches the object fails it): "
+                + "; ".join(f"{s}: {', '.join(t) or 'none'}" for s, t in settled.items())
+                + ".",
+            )
+        )
     return blocks
 
 

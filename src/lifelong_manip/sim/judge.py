@@ -15,6 +15,13 @@ every unexpected contact:
   resting contact with the table before it is lifted (again, after it was
   let go: put back down to be picked again).
 
+A released object that comes to lean on a bin wall as it settles, with no tool
+on it for :data:`SETTLE_AFTER` seconds, is recorded too, as a *settling*
+contact (``ContactEvent.settling``): reported, but no failure, as an object may
+rest against the wall of a bin. The same contact while a tool holds or touches
+the object (a hand carrying it into the wall, or dragging it there on the way
+out) is a collision and fails the task.
+
 :meth:`GroundTruthJudge.verdict` then checks that the object lies at rest
 entirely inside the target region and was not dropped. A task succeeds when
 there was no unexpected contact and the object is inside.
@@ -51,6 +58,9 @@ __all__ = [
 #: A reported contact point counts as a contact when it penetrates (distance < 0)
 #: or pushes with more than this normal force (N).
 CONTACT_FORCE = 1e-3
+#: A released object touching a bin wall this long (s) after any tool last touched
+#: it is settling there, not pushed.
+SETTLE_AFTER = 0.1
 #: A release with the object's lowest point this far above any support is a drop (m).
 DROP_HEIGHT = 0.03
 #: Simulated time over which the object's pose must stay put to count as at rest (s).
@@ -98,16 +108,21 @@ class ContactEvent:
         The two parts, e.g. ``"left arm panda_link6"``, ``"object"``, ``"bin wall"``.
     depth : float
         Deepest penetration seen for this pair (m, positive).
+    settling : bool
+        The released object touched a bin wall with no tool on it (see the
+        module docstring): reported, not a failure.
     """
 
     time: float
     a: str
     b: str
     depth: float
+    settling: bool = False
 
     def describe(self) -> str:
         """One line for people: who touched what, when."""
-        return f"{self.a} touched {self.b} at t = {self.time:.2f} s ({1000 * self.depth:.1f} mm)"
+        what = "settled against" if self.settling else "touched"
+        return f"{self.a} {what} {self.b} at t = {self.time:.2f} s ({1000 * self.depth:.1f} mm)"
 
 
 @dataclass
@@ -117,8 +132,8 @@ class TaskVerdict:
     Attributes
     ----------
     success : bool
-        No unexpected contact, and the object at rest inside the region, released,
-        not dropped.
+        No unexpected contact (settling ones aside), and the object at rest
+        inside the region, released, not dropped.
     inside : bool
         Every vertex of the true mesh inside the target region (1 mm tolerance).
     at_rest : bool
@@ -128,7 +143,7 @@ class TaskVerdict:
     held : bool
         A tool still holds the object.
     contacts : list of ContactEvent
-        The unexpected contacts, first first.
+        The unexpected contacts, first first (settling ones included, flagged).
     reason : str
         Why the task failed (``""`` on success).
     """
@@ -245,6 +260,7 @@ class GroundTruthJudge:
         self._holders = set()
         self._lifted = False
         self._dropped = []
+        self._touched = -np.inf
         self._track.clear()
 
     def stop_task(self) -> None:
@@ -333,6 +349,9 @@ class GroundTruthJudge:
             table = next((b for b, n in self._static.items() if n == "table"), None)
             if not any(c[2] == table for c in object_points):
                 self._lifted = True
+        if self._holders or any(c[2] in self._arm_of for c in object_points):
+            self._touched = float(time)
+        free = float(time) - self._touched > SETTLE_AFTER
         for c in seen:
             if c[8] >= 0.0 and c[9] <= CONTACT_FORCE:
                 continue
@@ -344,13 +363,15 @@ class GroundTruthJudge:
                 continue
             if self._expected(a, b):
                 continue
-            key = tuple(sorted((a, b)))
+            pair = tuple(sorted((a, b)))
+            settling = free and pair == ("bin wall", "object")
+            key = (*pair, settling)
             old = self._events.get(key)
             depth = max(-float(c[8]), 0.0)
             if old is None:
-                self._events[key] = ContactEvent(time, key[0], key[1], depth)
+                self._events[key] = ContactEvent(time, pair[0], pair[1], depth, settling)
             elif depth > old.depth:
-                self._events[key] = ContactEvent(old.time, key[0], key[1], depth)
+                self._events[key] = ContactEvent(old.time, pair[0], pair[1], depth, settling)
 
     @property
     def unexpected_contacts(self) -> list[ContactEvent]:
@@ -386,7 +407,7 @@ class GroundTruthJudge:
         at_rest = self.at_rest(body)
         contacts = self.unexpected_contacts
         held = bool(self._holders)
-        reasons = [e.describe() for e in contacts[:3]]
+        reasons = [e.describe() for e in contacts if not e.settling][:3]
         reasons += self._dropped
         if held:
             reasons.append("the object is still held")
