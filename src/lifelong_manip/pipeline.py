@@ -98,7 +98,12 @@ class PipelineConfig:
     tsdf : TSDFConfig
         New models (proposed and no_reuse).
     registration : ParticleFilterConfig
-        The particle filter that registers a stored model.
+        The particle filter that registers a stored model. Its ``beta_collide``
+        (the paper's beta2) is 0.03, not the paper's 0.95: taken literally, 0.95
+        lets through a box registered turned a quarter turn in the plane of its
+        big face, a tenth of its visible points under the table, whose wrong
+        shape then meets the bin wall; right registrations of our runs leave
+        about a hundredth there (README, "Table I").
     refine : ICPConfig
         The point-to-plane ICP that refines an accepted registration on the
         object's observed points (a weak prior toward the particle filter's pose).
@@ -177,7 +182,7 @@ class PipelineConfig:
     system: str = "proposed"
     fps: float = DEFAULT_FPS
     tsdf: TSDFConfig = TSDFConfig()
-    registration: ParticleFilterConfig = ParticleFilterConfig()
+    registration: ParticleFilterConfig = ParticleFilterConfig(beta_collide=0.03)
     refine: ICPConfig = ICPConfig(
         prior_sigma_m=0.01,
         prior_sigma_rad=float(np.deg2rad(5.0)),

@@ -385,9 +385,7 @@ def test_objects_settled_against_a_wall_are_listed_not_failed(tmp_path):
     records, counts = make_records(rng)
     ok = next(r for r in records if r["system"] == "proposed" and r["success"])
     ok["judge"] = {
-        "contacts": [
-            {"time": 9.5, "a": "bin wall", "b": "object", "depth": 1e-4, "settling": True}
-        ]
+        "contacts": [{"time": 9.5, "a": "bin wall", "b": "object", "depth": 1e-4, "settling": True}]
     }
     paths = write_report(tmp_path, make_results(records, counts), records, make_models(rng))
     summary = paths["summary"].read_text()

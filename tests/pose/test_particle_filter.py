@@ -236,3 +236,24 @@ def test_the_search_weights_penalise_a_model_floating_over_what_the_camera_saw(s
     assert w0[1] > 0.2 * w0[0]  # aside, it still explains a fair part of the pixels
     assert w1[0] > 0.9 * w0[0]  # the true pose hardly pays
     assert w1[1] < 0.7 * w0[1]  # the one aside pays for what floats
+
+
+def test_the_pipelines_beta2_rejects_a_model_sunk_into_the_table(scene):
+    from lifelong_manip.pipeline import PipelineConfig
+
+    frame, mask, table, model, truth = scene
+    cfg = PipelineConfig().registration
+    pf = ParticleFilter(cfg)
+    c = truth[:3, 3]
+    scene_tsdf = SceneTSDF.from_frame(frame, bounds_world=np.stack([c - 0.5, c + 0.5]))
+    below = {}
+    for dz in (0.0, 0.01, 0.03):
+        sunk = truth.copy()
+        sunk[2, 3] -= dz
+        below[dz] = pf.rejection_ratios(
+            model, frame.camera.T_cam_world @ sunk, frame, table, scene_tsdf
+        )[1]
+    # A centimetre is within the noise of a right pose; three are a wrong one, which
+    # the paper's beta2 of 0.95, taken literally, would let through.
+    assert below[0.0] < cfg.beta_collide and below[0.01] < cfg.beta_collide
+    assert cfg.beta_collide < below[0.03] < ParticleFilterConfig().beta_collide
