@@ -235,7 +235,7 @@ def run_dir(tmp_path_factory):
         "--jobs",
         "1",
         "--seed",
-        "5",
+        "7",
         "--systems",
         "proposed,baseline",
         "--memory",

@@ -298,3 +298,18 @@ def test_a_grasp_to_avoid_is_not_planned_again(world, planner):
     )
     # The avoided grasps are this plan's only: the next plan may take it again.
     assert planner.plan(est).actions[0].T_world_tool == pytest.approx(A)
+
+
+def test_picks_that_hide_the_object_are_taken_when_there_is_no_other(
+    world, planner, monkeypatch, caplog
+):
+    est = _flat_sugar_box(world)
+    seen = planner.plan(est)
+    assert seen.success, seen.reason
+    # Every pick's arm would hide the object at the lift: planned with them all the same.
+    monkeypatch.setattr(planner, "_hides", lambda *a, **k: True)
+    with caplog.at_level("INFO", logger="lifelong_manip.planning.planner"):
+        hidden = planner.plan(est)
+    assert hidden.success, hidden.reason
+    assert "hide the object at the lift: planned with them" in caplog.text
+    assert planner._may_hide is False  # only for that plan

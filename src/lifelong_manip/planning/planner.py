@@ -68,6 +68,10 @@ logger = logging.getLogger(__name__)
 _Z = np.array([0.0, 0.0, 1.0])
 
 
+#: Why a pick is dropped when its arm would hide the object from the camera.
+_HIDES = "would hide the object"
+
+
 @dataclass(frozen=True)
 class PlannerConfig:
     """Parameters of the decision (metres, radians).
@@ -100,7 +104,10 @@ class PlannerConfig:
         How far the cup's lip is driven past the surface at a suction grasp (m).
     max_hidden : float
         Largest fraction of the object the picking arm may hide from the camera
-        at the lift (the object is tracked from there on).
+        at the lift (the object is tracked from there on). When no plan is found
+        and picks were dropped for this alone, the task is planned again without
+        it: a pick the camera cannot follow at first (the held pose then follows
+        the hand) is better than none.
     suction : SuctionConfig
         The suction point search and its ranking.
     lift_step, max_lift : float
@@ -263,6 +270,7 @@ class ManipulationPlanner:
         self._fails: Counter = Counter()
         self._grasps: tuple | None = None
         self._avoid: tuple[tuple[str, np.ndarray], ...] = ()
+        self._may_hide = False
 
     def _no(self, why: str) -> None:
         """Count why a candidate was dropped (reported when the task fails)."""
@@ -433,8 +441,8 @@ class ManipulationPlanner:
             q_lift = up[-1]
         if not self._line_free(arm, np.vstack([q_grasp[None], up])):
             return self._no(f"{tool} lift path in collision")
-        if self._hides(arm, q_lift, est.world_shell() + height * _Z):
-            return self._no(f"the {arm} arm would hide the object from the camera at the lift")
+        if not self._may_hide and self._hides(arm, q_lift, est.world_shell() + height * _Z):
+            return self._no(f"the {arm} arm {_HIDES} from the camera at the lift")
         return _Pick(arm, tool, T_obj_tool, T, q_pre, q_grasp, q_lift, descend, up)
 
     def _line(
@@ -702,8 +710,18 @@ class ManipulationPlanner:
         self._avoid = tuple((str(t), np.asarray(T, dtype=np.float64)) for t, T in avoid)
         try:
             plan = self._plan(estimate, state)
+            hidden = sum(n for why, n in self._fails.items() if _HIDES in why)
+            if not plan.success and hidden:
+                first = self._fails
+                self._fails, self._may_hide = Counter(), True
+                again = self._plan(estimate, state)
+                if again.success:
+                    logger.info("%d picks hide the object at the lift: planned with them", hidden)
+                    plan = again
+                else:
+                    self._fails = first
         finally:
-            self._avoid = ()
+            self._avoid, self._may_hide = (), False
         if not plan.success and self._fails:
             top = "; ".join(f"{n} x {why}" for why, n in self._fails.most_common(4))
             plan.reason = f"{plan.reason} ({top})"
