@@ -17,35 +17,7 @@ import numpy as np
 __all__ = ["depth_pixels_in_boxes", "grid_cells_in_boxes"]
 
 
-@nb.njit(parallel=True, cache=True)
-def _kernel(candidates, origin, spacing, R, t, box_R, box_t, box_h, out):  # pragma: no cover
-    nx, ny, nz = candidates.shape
-    n_boxes = box_R.shape[0]
-    for i in nb.prange(nx):
-        x = origin[0] + spacing * i
-        for j in range(ny):
-            y = origin[1] + spacing * j
-            for k in range(nz):
-                if not candidates[i, j, k]:
-                    continue
-                z = origin[2] + spacing * k
-                wx = R[0, 0] * x + R[0, 1] * y + R[0, 2] * z + t[0]
-                wy = R[1, 0] * x + R[1, 1] * y + R[1, 2] * z + t[1]
-                wz = R[2, 0] * x + R[2, 1] * y + R[2, 2] * z + t[2]
-                for b in range(n_boxes):
-                    dx, dy, dz = wx - box_t[b, 0], wy - box_t[b, 1], wz - box_t[b, 2]
-                    inside = True
-                    for a in range(3):
-                        local = box_R[b, 0, a] * dx + box_R[b, 1, a] * dy + box_R[b, 2, a] * dz
-                        if abs(local) > box_h[b, a]:
-                            inside = False
-                            break
-                    if inside:
-                        out[i, j, k] = True
-                        break
-
-
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _in_any(wx, wy, wz, box_R, box_t, box_h) -> bool:  # pragma: no cover
     for b in range(box_R.shape[0]):
         dx, dy, dz = wx - box_t[b, 0], wy - box_t[b, 1], wz - box_t[b, 2]
@@ -58,6 +30,23 @@ def _in_any(wx, wy, wz, box_R, box_t, box_h) -> bool:  # pragma: no cover
         if inside:
             return True
     return False
+
+
+@nb.njit(parallel=True, cache=True)
+def _kernel(candidates, origin, spacing, R, t, box_R, box_t, box_h, out):  # pragma: no cover
+    nx, ny, nz = candidates.shape
+    for i in nb.prange(nx):
+        x = origin[0] + spacing * i
+        for j in range(ny):
+            y = origin[1] + spacing * j
+            for k in range(nz):
+                if not candidates[i, j, k]:
+                    continue
+                z = origin[2] + spacing * k
+                wx = R[0, 0] * x + R[0, 1] * y + R[0, 2] * z + t[0]
+                wy = R[1, 0] * x + R[1, 1] * y + R[1, 2] * z + t[1]
+                wz = R[2, 0] * x + R[2, 1] * y + R[2, 2] * z + t[2]
+                out[i, j, k] = _in_any(wx, wy, wz, box_R, box_t, box_h)
 
 
 @nb.njit(parallel=True, cache=True)
