@@ -99,11 +99,10 @@ class PipelineConfig:
         New models (proposed and no_reuse).
     registration : ParticleFilterConfig
         The particle filter that registers a stored model. Its ``beta_collide``
-        (the paper's beta2) is 0.03, not the paper's 0.95: taken literally, 0.95
-        lets through a box registered turned a quarter turn in the plane of its
-        big face, a tenth of its visible points under the table, whose wrong
-        shape then meets the bin wall; right registrations of our runs leave
-        about a hundredth there (README, "Table I").
+        (the paper's beta2) is tighter than the paper's 0.95, which, taken
+        literally, lets through a box registered a quarter turn off in the plane
+        of its big face, part of it under the table, whose wrong shape then
+        meets the bin wall (README, the ``pose`` row, has the measurements).
     refine : ICPConfig
         The point-to-plane ICP that refines an accepted registration on the
         object's observed points (a weak prior toward the particle filter's pose).
@@ -222,6 +221,8 @@ class PipelineConfig:
             raise ValueError(
                 f"need k >= 1 and feature_views >= 0, got {self.k}, {self.feature_views}"
             )
+        if self.cell_margin is not None and not self.cell_margin >= 0:
+            raise ValueError(f"cell_margin must be None or >= 0, got {self.cell_margin}")
         if self.refine_rejected < 0:
             raise ValueError(f"need refine_rejected >= 0, got {self.refine_rejected}")
         if self.verify_delta < 0 or self.max_candidates < 1:

@@ -107,3 +107,6 @@ def test_candidate_settings_are_checked():
         PipelineConfig(max_candidates=0)
     with pytest.raises(ValueError, match="verify_delta >= 0"):
         PipelineConfig(verify_delta=-0.1)
+    with pytest.raises(ValueError, match="cell_margin must be None or >= 0"):
+        PipelineConfig(cell_margin=-0.001)
+    assert PipelineConfig(cell_margin=None).cell_margin is None
