@@ -100,17 +100,8 @@ def grid_cells_in_boxes(
     T = np.asarray(T_world_grid, dtype=np.float64)
     if T.shape != (4, 4):
         raise ValueError(f"T_world_grid must have shape (4, 4), got {T.shape}")
-    box_T, box_h = _boxes(boxes)
     _kernel(
-        candidates,
-        np.asarray(origin, dtype=np.float64),
-        float(spacing),
-        np.ascontiguousarray(T[:3, :3]),
-        np.ascontiguousarray(T[:3, 3]),
-        np.ascontiguousarray(box_T[:, :3, :3]),
-        np.ascontiguousarray(box_T[:, :3, 3]),
-        np.ascontiguousarray(box_h),
-        out,
+        candidates, np.asarray(origin, dtype=np.float64), float(spacing), *_frames(T, boxes), out
     )
     return out
 
@@ -148,27 +139,20 @@ def depth_pixels_in_boxes(
     T = np.asarray(T_world_cam, dtype=np.float64)
     if K.shape != (3, 3) or T.shape != (4, 4):
         raise ValueError(f"K must be (3, 3) and T_world_cam (4, 4), got {K.shape} and {T.shape}")
-    box_T, box_h = _boxes(boxes)
-    _depth_kernel(
-        depth,
-        K[0, 0],
-        K[1, 1],
-        K[0, 2],
-        K[1, 2],
-        np.ascontiguousarray(T[:3, :3]),
-        np.ascontiguousarray(T[:3, 3]),
-        np.ascontiguousarray(box_T[:, :3, :3]),
-        np.ascontiguousarray(box_T[:, :3, 3]),
-        np.ascontiguousarray(box_h),
-        out,
-    )
+    _depth_kernel(depth, K[0, 0], K[1, 1], K[0, 2], K[1, 2], *_frames(T, boxes), out)
     return out
 
 
-def _boxes(boxes) -> tuple[np.ndarray, np.ndarray]:
-    """``(n, 4, 4)`` poses and ``(n, 3)`` half extents of ``(T_world_box, half_extents)`` pairs."""
+def _frames(T: np.ndarray, boxes) -> tuple[np.ndarray, ...]:
+    """What the kernels take: ``T``'s rotation and translation, the boxes' too, their halves.
+
+    Contiguous ``R (3, 3)``, ``t (3,)``, ``box_R (n, 3, 3)``, ``box_t (n, 3)``, ``box_h (n, 3)``.
+    """
     box_T = np.array([np.asarray(b[0], dtype=np.float64) for b in boxes])
     box_h = np.array([np.asarray(b[1], dtype=np.float64) for b in boxes])
     if box_T.shape[1:] != (4, 4) or box_h.shape[1:] != (3,):
         raise ValueError("boxes must be pairs of T_world_box (4, 4) and half_extents (3,)")
-    return box_T, box_h
+    return tuple(
+        np.ascontiguousarray(a)
+        for a in (T[:3, :3], T[:3, 3], box_T[:, :3, :3], box_T[:, :3, 3], box_h)
+    )
